@@ -7,8 +7,13 @@ HalfCheetah-v5 when mujoco imports, with the ratios.
 
 Every figure is the median of ``--repeat`` rounds (default 3) measured interleaved, so that a
 load change on a shared machine hits all of them alike. It also splits a step into the physics
-(``Simulation.advance`` + ``compute_outputs``, or ``advance_batch``, timed in place) and the
-environment's own overhead (observation, reward, termination, info, Python): ``overhead_us``.
+(``Simulation.advance`` + ``compute_outputs``, or ``FCIRWVectorEnv._advance``, timed in place)
+and the environment's own overhead (observation, reward, termination, info, Python):
+``overhead_us``.
+
+The vector environment's physics is ``core.batch.advance_many`` on contiguous chunks in a
+thread pool (it replaced a numba ``parallel=True`` kernel; docs/performance.md has the
+side-by-side comparison that decided it).
 The single-environment rates include its resets (a random scenario's track takes ~0.5 s to
 build); ``single_step_only`` excludes them.
 """
@@ -54,22 +59,19 @@ class _PhysicsClock:
             out(self)
             clock.seconds += time.perf_counter() - t
 
-        core = vector_env.M
+        undo = [(sim_cls, "advance", adv), (sim_cls, "compute_outputs", out)]
+        for cls in (vector_env.FCIRWVectorEnv,):
+            phys = cls.__dict__["_advance"]
 
-        class _Core:
-            def __getattr__(self, k: str) -> Any:
-                return getattr(core, k)
-
-            @staticmethod
-            def advance_batch(*a: Any) -> None:
+            def timed(self: Any, _phys: Any = phys) -> None:
                 t = time.perf_counter()
-                core.advance_batch(*a)
+                _phys(self)
                 clock.seconds += time.perf_counter() - t
 
+            cls._advance = timed  # type: ignore[method-assign]
+            undo.append((cls, "_advance", phys))
         sim_cls.advance, sim_cls.compute_outputs = advance, compute_outputs
-        vector_env.M = _Core()
-        self._undo = [(sim_cls, "advance", adv), (sim_cls, "compute_outputs", out),
-                      (vector_env, "M", core)]  # fmt: skip
+        self._undo = undo
 
     def uninstall(self) -> None:
         for obj, name, v in self._undo:

@@ -26,6 +26,9 @@ PROFILES = ("conical", "s1002")
 #: The simulator scenario: straight line with the low-level German high-speed irregularity.
 SIM_SPEED = 200.0 / 3.6  # m/s (the rigid wheelset hunts and derails on S1002 at ~290 km/h)
 SIM_DURATION = 5.0  # s of simulated time per configuration (FASTSIM: 1 s)
+# The headline's step: the largest that keeps S1002 / Polach / FCIRW at SIM_SPEED on _track()
+# within 1 % of classic RK4 at 0.1 ms (tests/test_integrator.py, halving included).
+HEADLINE_DT = 2e-3
 ACTION_MODES = ("per_wheelset", "per_bogie", "shared")
 VECTOR_SIZES = (1, 8, 64, 256)
 REPO = Path(__file__).resolve().parent.parent
@@ -211,43 +214,85 @@ def ppo(num_envs: int = 64, n_steps: int = 32, rollouts: int = 3) -> dict[str, A
 
 
 # ---- compile time and memory ---------------------------------------------------------------------
+# Runs in a fresh interpreter. Phases are timed in sequence; a numba event listener attributes
+# compile time to the function being compiled (self time: nested compiles of callees are
+# counted under the callee), and to the phase it fell in.
 _FIRST_CALL = r"""
 import json, resource, sys, time
+from collections import defaultdict
 t0 = time.perf_counter()
+from numba.core import event as _ev
+_stack, _self, _phase_c = [], defaultdict(float), defaultdict(float)
+_phase = ["import"]
+class _Listener(_ev.Listener):
+    def on_start(self, event):
+        f = event.data["dispatcher"].py_func
+        _stack.append([f"{f.__module__}.{f.__qualname__}", time.perf_counter(), 0.0])
+    def on_end(self, event):
+        name, start, child = _stack.pop()
+        dt = time.perf_counter() - start
+        _self[name] += dt - child
+        _phase_c[_phase[0]] += dt - child
+        if _stack:
+            _stack[-1][2] += dt
+_ev.register("numba:compile", _Listener())
 from fcirw_gym.sim.runner import simulate
 from fcirw_gym.sim.track import Straight, build_track
 from fcirw_gym.sim.vehicle import ContactSettings, Vehicle, VehicleConfig
-t_import = time.perf_counter() - t0
-veh = Vehicle(VehicleConfig(wheelset_kind="fcirw", contact=ContactSettings(profile="s1002",
-              creep_law="polach")))
+T = {"import_s": time.perf_counter() - t0}
+def phase(name, key, fn):
+    _phase[0] = name
+    t = time.perf_counter()
+    r = fn()
+    T[key] = time.perf_counter() - t
+    return r
+veh = phase("contact_table", "contact_table_s", lambda: Vehicle(VehicleConfig(
+    wheelset_kind="fcirw", contact=ContactSettings(profile="s1002", creep_law="polach"))))
 trk = build_track([Straight(200.0)])
-t1 = time.perf_counter()
-simulate(veh, trk, 50.0, 0.05)
-t_sim = time.perf_counter() - t1
-t2 = time.perf_counter()
+phase("simulate", "first_simulate_s", lambda: simulate(veh, trk, 50.0, 0.05))
 env_ok = True
 try:
     import numpy as np
-    from fcirw_gym.env.vector_env import FCIRWVectorEnv
-    env = FCIRWVectorEnv(num_envs=2)
-    env.reset(seed=0)
-    env.step(np.zeros(env.action_space.shape, np.float32))
+    from fcirw_gym.env.vector_env import FCIRWVectorEnv as Env
+    def _reset():
+        env = Env(num_envs=2)
+        env.reset(seed=0)
+        return env
+    env = phase("vector_reset", "vector_reset_s", _reset)
+    phase("vector_step", "vector_step_s",
+          lambda: env.step(np.zeros(env.action_space.shape, np.float32)))
 except Exception:
     env_ok = False
-t_env = time.perf_counter() - t2
-print(json.dumps(dict(import_s=t_import, first_simulate_s=t_sim,
-                      first_vector_step_s=t_env if env_ok else None,
-                      total_s=time.perf_counter() - t0,
-                      peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+T["first_vector_step_s"] = T["vector_reset_s"] + T["vector_step_s"] if env_ok else None
+T["total_s"] = time.perf_counter() - t0
+T["compile_s"] = sum(_self.values())
+T["compile_by_phase_s"] = dict(_phase_c)
+T["compile_by_function_s"] = {k: round(v, 3) for k, v in
+                              sorted(_self.items(), key=lambda kv: -kv[1]) if v >= 0.05}
+_ru = resource.getrusage(resource.RUSAGE_SELF)
+T["process_cpu_s"] = _ru.ru_utime + _ru.ru_stime  # steadier than wall time on a busy machine
+T["peak_rss_mb"] = _ru.ru_maxrss / 1024
+print(json.dumps(T))
 """
 
 
 def compile_time() -> dict[str, Any]:
-    """First-call time in fresh subprocesses: empty NUMBA_CACHE_DIR (cold), then the same
-    directory again (warm). Contact tables come from their own on-disk cache in both."""
+    """First-call time in fresh subprocesses, as on a fresh machine: empty NUMBA_CACHE_DIR and
+    empty contact-table cache (FCIRW_CACHE_DIR), so numba compiles everything and the S1002/UIC60
+    table is built ("cold"); then the same two directories again ("warm": both caches filled).
+
+    Per run [s]: import_s, contact_table_s (Vehicle(): the table and the compiles it needs),
+    first_simulate_s (0.05 s run), vector_reset_s (FCIRWVectorEnv(2) + reset), vector_step_s,
+    first_vector_step_s (their sum), total_s, process_cpu_s (the process's CPU time, which
+    other load inflates less than wall time); compile_s, compile_by_phase_s and
+    compile_by_function_s (self time per numba function, >= 0.05 s) split the compiling out.
+    """
     out: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory(prefix="fcirw_numba_cache_") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    with (
+        tempfile.TemporaryDirectory(prefix="fcirw_numba_cache_") as cache,
+        tempfile.TemporaryDirectory(prefix="fcirw_table_cache_") as tables,
+    ):
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, FCIRW_CACHE_DIR=tables)
         for label in ("cold", "warm"):
             t0 = time.perf_counter()
             p = subprocess.run(
@@ -256,7 +301,7 @@ def compile_time() -> dict[str, Any]:
             )  # fmt: skip
             wall = time.perf_counter() - t0
             if p.returncode != 0:
-                out[label] = {"error": p.stderr.strip().splitlines()[-1:]}
+                out[label] = {"error": p.stderr.strip().splitlines()[-3:]}
                 continue
             d = json.loads(p.stdout.strip().splitlines()[-1])
             d["process_wall_s"] = wall
@@ -308,32 +353,44 @@ def finite_or_none(v: float | None) -> float | None:
 
 
 def step_accuracy(
-    profile: str = "s1002", law: str = "polach", speeds=(16.7, 27.8, 55.6, 83.3),
-    dts=(5e-4, 1e-3, 1.25e-3, 2e-3, 2.5e-3, 10.0 / 3.0 * 1e-3),
+    profile: str = "s1002", law: str = "polach",
+    speeds=(16.7, 22.2, 27.8, 33.3, 44.4, 55.6, 69.4, 83.3, 97.2),
+    dts=(1e-3, 1.25e-3, 2e-3, 2.5e-3, 5e-3), integrator: str = "etdrk4",
 ) -> list[dict[str, Any]]:  # fmt: skip
-    """Max |y_rel| error of each dt against dt = 0.25 ms over a 5 s irregular-track run, in
-    % of the run's peak |y_rel| (docs/performance.md; takes a few minutes; not run by default)."""
+    """Max |y_rel| error of each dt against classic RK4 at dt = 0.1 ms over a 5 s (at most
+    500 m) irregular-track run, in % of the run's peak |y_rel| (docs/performance.md; a few
+    minutes; not run by default: ``python -c "from benchmarks.bench_sim import step_accuracy as
+    s; import json; print(json.dumps(s()))"``)."""
     from fcirw_gym.sim.runner import simulate
     from fcirw_gym.sim.track import Irregularity, Straight, build_track
 
     irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
     trk = build_track([Straight(600.0)], irregularity=irr)
     rows = []
-    for v in speeds:
-        for kind in KINDS:
-            veh = _vehicle(profile, law, kind)
-            dur = min(5.0, 500.0 / v)
-            ref = simulate(veh, trk, v, dur, dt=2.5e-4, raise_on_failure=False)
-            yr = ref.wheelset_series("y_rel")
-            peak = float(np.max(np.abs(yr)))
-            row: dict[str, Any] = dict(speed=v, kind=kind, reference_status=ref.status)
-            for dt in dts:
-                r = simulate(veh, trk, v, dur, dt=dt, raise_on_failure=False)
-                n = min(len(r.t), len(ref.t))
-                if r.status != "ok" or ref.status != "ok":
-                    row[f"{dt * 1e3:.3g}ms"] = r.status
-                    continue
-                err = float(np.max(np.abs(r.wheelset_series("y_rel")[:n] - yr[:n])))
-                row[f"{dt * 1e3:.3g}ms"] = 100.0 * err / peak
-            rows.append(row)
+    cases = [(v, kind) for v in speeds for kind in KINDS]
+    for v, kind in _progress(cases, "step accuracy"):
+        veh = _vehicle(profile, law, kind)
+        dur = min(5.0, 500.0 / v)
+        ref = simulate(veh, trk, v, dur, dt=1e-4, raise_on_failure=False, integrator="rk4")
+        yr = ref.wheelset_series("y_rel")
+        peak = float(np.max(np.abs(yr)))
+        row: dict[str, Any] = dict(speed=v, kind=kind, reference_status=ref.status)
+        for dt in dts:
+            r = simulate(veh, trk, v, dur, dt=dt, raise_on_failure=False, integrator=integrator)
+            n = min(len(r.t), len(ref.t))
+            if r.status != "ok" or ref.status != "ok":
+                row[f"{dt * 1e3:.3g}ms"] = r.status
+                continue
+            err = float(np.max(np.abs(r.wheelset_series("y_rel")[:n] - yr[:n])))
+            row[f"{dt * 1e3:.3g}ms"] = 100.0 * err / peak
+        rows.append(row)
     return rows
+
+
+def _progress(items, desc: str):
+    """tqdm progress bar when installed, else the plain list."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return items
+    return tqdm(items, desc=desc)

@@ -55,19 +55,21 @@ def run(quick: bool = False, skip: tuple[str, ...] = ()) -> dict[str, Any]:
     if "compile" not in skip:  # first: fresh subprocesses, before this process loads anything
         out["compile"] = S.compile_time()
     if "simulator" not in skip:
+        # Every configuration at the environment's 1 ms step; the headline at the largest step
+        # that keeps S1002 / Polach / FCIRW at 200 km/h within 1 % of the 0.1 ms reference
+        # (HEADLINE_DT; tests/test_integrator.py checks it, halving included).
         if quick:
-            rows = S.simulator(laws=("linear", "polach"), duration=1.0)
+            rows = S.simulator(laws=("linear", "polach"), duration=1.0, dt=1e-3)
         else:
-            rows = S.simulator()
+            rows = S.simulator(dt=1e-3)
         out["simulator"] = rows
-        head = [
-            r for r in rows
-            if (r["profile"], r["law"], r["kind"]) == ("s1002", "polach", "fcirw")
-        ]  # fmt: skip
-        out["simulator_real_time_factor"] = head[0]["real_time_factor"] if head else None
-        out["simulator_cpu_real_time_factor"] = head[0]["cpu_real_time_factor"] if head else None
+        head = S.simulator(("s1002",), ("polach",), ("fcirw",), duration=1.0 if quick else 5.0,
+                           dt=S.HEADLINE_DT)  # fmt: skip
+        out["simulator_headline"] = head[0]
+        out["simulator_real_time_factor"] = head[0]["real_time_factor"]
+        out["simulator_cpu_real_time_factor"] = head[0]["cpu_real_time_factor"]
         # Side by side on the same configuration: classic RK4 at 0.5 ms and ETDRK4 at the
-        # environment's 1 ms step (both within the simulator's accuracy tolerances).
+        # environment's 1 ms step.
         out["simulator_variants"] = [
             S.simulator(("s1002",), ("polach",), ("fcirw",), duration=2.0, dt=5e-4,
                         integrator="rk4")[0],
@@ -117,7 +119,8 @@ def table(r: dict[str, Any]) -> str:
         "",
         "| figure | value | target |",
         "|---|---|---|",
-        f"| simulator real-time factor (S1002, Polach, FCIRW, 1 core) "
+        f"| simulator real-time factor (S1002, Polach, FCIRW, 1 core, "
+        f"{r.get('simulator_headline', {}).get('dt', float('nan')) * 1e3:g} ms step) "
         f"| {_f(r.get('simulator_real_time_factor'), '{:.1f}x')} wall "
         f"({_f(r.get('simulator_cpu_real_time_factor'), '{:.1f}x')} per CPU s) | >= 500x |",
         f"| single env steps/s (per_wheelset) | {_f(r.get('env_steps_per_s'))} | >= HalfCheetah |",
@@ -133,13 +136,15 @@ def table(r: dict[str, Any]) -> str:
             "| side by side |"
         )
     c = r.get("compile", {})
-    for label in ("cold", "warm"):
+    for label, caches in (("cold", "empty"), ("warm", "filled")):
         d = c.get(label, {})
         if "first_simulate_s" in d:
+            first = d["import_s"] + d.get("contact_table_s", 0.0) + d["first_simulate_s"]
             lines.append(
-                f"| first call, {label} numba cache: import + first simulate "
-                f"(+ first vector step) | {d['import_s'] + d['first_simulate_s']:.1f} s "
-                f"(+{_f(d.get('first_vector_step_s'), '{:.1f}')} s) | < 30 s |"
+                f"| first call, {caches} numba and contact-table caches: import + table + "
+                f"first simulate (+ first vector step) | {first:.1f} s "
+                f"(+{_f(d.get('first_vector_step_s'), '{:.1f}')} s; {d['total_s']:.1f} s in all, "
+                f"{d.get('compile_s', 0.0):.1f} s compiling) | < 30 s |"
             )
     mem = r.get("memory")
     if mem:

@@ -217,3 +217,22 @@ def test_cli_conicity_json():
         check=True,
     )
     assert json.loads(out.stdout)["equivalent_conicity"] == pytest.approx(0.2, rel=1e-9)
+
+
+def test_shipped_default_table_equals_a_fresh_build(tmp_path, monkeypatch):
+    """The package ships the default S1002/UIC60 table (fcirw_gym/data/tables) so that a fresh
+    install skips the contact search; it must be exactly what the search builds today."""
+    from fcirw_gym.contact import factory
+    from fcirw_gym.sim.vehicle import VehicleConfig
+
+    monkeypatch.setenv("FCIRW_CACHE_DIR", str(tmp_path))  # an empty cache: only shipped files
+    v, c = VehicleConfig().vehicle, VehicleConfig().contact
+    kw = dict(nominal_radius=v.wheel_radius, poisson=c.poisson,
+              young_modulus=2.0 * c.shear_modulus * (1.0 + c.poisson))  # fmt: skip
+    shipped = factory.profile_table("s1002", "uic60", **kw)
+    assert (factory.SHIPPED_DIR / f"contact_s1002_uic60_{shipped.key}.npz").is_file()
+    assert not list(tmp_path.glob("contact_*.npz")), "the default table was built, not loaded"
+    fresh = factory.profile_table("s1002", "uic60", use_cache=False, **kw)
+    assert fresh.key == shipped.key
+    np.testing.assert_array_equal(fresh.values, shipped.values)
+    np.testing.assert_array_equal(fresh.raw, shipped.raw)

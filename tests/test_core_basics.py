@@ -86,8 +86,9 @@ def test_bad_parameters_name_the_field():
 
 
 def test_unstable_run_reports_when_and_where(straight):
-    # A 5 ms step is far past RK4's stability limit for the wheel-spin modes at 20 m/s.
+    # A 5 ms step is far past classic RK4's stability limit for the wheel-spin modes at 20 m/s
+    # (the default exponential integrator is stable there).
     veh = conical("irw")
     x0 = veh.initial_state(20.0, wheelset_y=np.full(4, 2e-3))
     with pytest.raises(SimulationError, match=r"t = .* s, s = .* m"):
-        simulate(veh, straight, 20.0, 2.0, dt=5e-3, initial_state=x0)
+        simulate(veh, straight, 20.0, 2.0, dt=5e-3, initial_state=x0, integrator="rk4")

@@ -272,11 +272,7 @@ class RefVectorEnv(FCIRWVectorEnv):
         self._steps[:] = 0
         e0 = self.X[run, L.WEAR_ENERGY].copy()
         f0 = self.X[run, L.FRICTION_ENERGY].copy()
-        M.advance_batch(
-            self.X, self.U, self.Ps, self._ctabs, self._cy0, self._cdy, self._trks, self._ts0,
-            self._tds, r.s.dt, r.n_sub, self._ylim, self._status, self._steps, self.wheel_out,
-            self.ws_out, self.body_out,
-        )  # fmt: skip
+        self._advance()
         obs = np.empty((B, r.n_obs), dtype=np.float32)
         rew = np.zeros(B)
         term = np.zeros(B, dtype=bool)

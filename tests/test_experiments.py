@@ -93,10 +93,11 @@ def test_bad_input_raises_value_error_naming_parameter(make, word):
 
 
 def test_numerical_instability_raises_with_time_and_place():
-    # dt = 5 ms is far beyond the RK4 limit of the wheel-spin mode at 30 km/h.
+    # dt = 5 ms is far beyond classic RK4's limit of the wheel-spin mode at 30 km/h (the
+    # default exponential integrator is stable there).
     veh = make_vehicle("rigid", "conical", "linear")
     x0 = veh.initial_state(30 / 3.6, wheelset_y=2e-3)
-    kw = dict(speed=30 / 3.6, duration=2.0, dt=5e-3, initial_state=x0)
+    kw = dict(speed=30 / 3.6, duration=2.0, dt=5e-3, initial_state=x0, integrator="rk4")
     with pytest.raises(SimulationError, match=r"at t = .* s, s = .* m"):
         simulate(veh, _track(), **kw)
     res = simulate(veh, _track(), raise_on_failure=False, **kw)

@@ -49,6 +49,11 @@ MIN_CURVATURE_RATIO = 1.0 / 30.0
 DEFAULT_TRANSITION_WIDTH = 5.0e-4
 
 
+#: Read-only tables shipped with the package (tests/test_contact_table.py checks they equal a
+#: fresh build).
+SHIPPED_DIR = Path(__file__).resolve().parent.parent / "data" / "tables"
+
+
 def cache_dir() -> Path:
     """Directory of cached tables: $FCIRW_CACHE_DIR, else fcirw_gym/data/cache if writable,
     else the system temp dir."""
@@ -161,13 +166,20 @@ def profile_table(
         if rail_inclination
         else (f"{wp.name}/{rp.name} vertical")
     )
-    path = cache_dir() / f"contact_{wp.name}_{rp.name}_{key}.npz"
-    if use_cache and path.is_file():
-        try:
-            d = np.load(path)
-            return _table_from_arrays(name, key, d, settings, young_modulus, poisson)
-        except Exception:  # corrupt or partial file: rebuild
-            pass
+    fname = f"contact_{wp.name}_{rp.name}_{key}.npz"
+    path = cache_dir() / fname
+    if use_cache:
+        # The package ships the default S1002/UIC60 table (the key covers every input and
+        # TABLE_VERSION, so it is used only when it is exactly the table asked for): a fresh
+        # install does not spend ~3 s compiling and running the contact search for it.
+        for p in (path, SHIPPED_DIR / fname):
+            if not p.is_file():
+                continue
+            try:
+                d = np.load(p)
+                return _table_from_arrays(name, key, d, settings, young_modulus, poisson)
+            except Exception:  # corrupt or partial file: rebuild
+                pass
     arrays = _build(wp, rp, settings)
     if use_cache:
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from fcirw_gym.contact.creep import creep_force_nb
 from fcirw_gym.contact.table import (
@@ -49,6 +49,7 @@ from fcirw_gym.core.layout import (
     HEADING,
     LATERAL,
     N_BODY_DOF,
+    N_STATE,
     N_TRACK_COLUMNS,
     NORMAL0,
     S_ACC_Y,
@@ -153,11 +154,17 @@ U_ACCEL = 4  # longitudinal acceleration of the vehicle dV/dt [m/s^2]
 N_INPUTS = 5
 
 KIND_RIGID, KIND_IRW, KIND_FCIRW = 0, 1, 2
-# Scratch of rhs: spring-pair results, the generalised forces, then the diagonal of the wheel
-# spins' Jacobian (12 entries, 1/s) that the exponential integrator uses.
+# Scratch of rhs: spring-pair results, the generalised forces, then per wheelset the linear
+# Kalker slopes the exponential integrator builds its stiff linear part from (LIN_* offsets).
 GEN_F0 = 9
-GEN_JAC0 = GEN_F0 + N_BODY_DOF
-GEN_SIZE = GEN_JAC0 + 12
+GEN_LIN0 = GEN_F0 + N_BODY_DOF
+LIN_F11_L, LIN_F11_R = 0, 1  # f11 / V = G a b C11 / V of each wheel [N s/m]
+LIN_YC_L, LIN_YC_R = 2, 3  # lateral contact positions [m]
+LIN_R_L, LIN_R_R = 4, 5  # rolling radii [m]
+LIN_F22 = 6  # (f22_L + f22_R) / V, f22 = G a b C22 [N s/m]
+LIN_STICK_L, LIN_STICK_R = 7, 8  # 1.0 while that wheel's friction pair sticks (FCIRW)
+LIN_SIZE = 9
+GEN_SIZE = GEN_LIN0 + 4 * LIN_SIZE
 SCHEME_RK4, SCHEME_ETDRK4 = 0, 1
 MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not for standstill
 
@@ -325,6 +332,7 @@ def rhs(
     """
     V = x[SPEED]
     Vc = max(V, MIN_SPEED)
+    inv_v = 1.0 / Vc
     s = x[S_POS]
     Lh = P[P_HALF_BOGIE_DIST]
     ah = P[P_HALF_AXLE_BASE]
@@ -347,7 +355,7 @@ def rhs(
         dx[k] = 0.0
     dx[S_POS] = V
     dx[SPEED] = accel
-    F = gen[GEN_F0:GEN_JAC0]  # generalised forces on the body degrees of freedom (scratch view)
+    F = gen[GEN_F0:GEN_LIN0]  # generalised forces on the body degrees of freedom (scratch view)
     for k in range(N_BODY_DOF):
         F[k] = 0.0
 
@@ -460,8 +468,8 @@ def rhs(
         mz_contact = 0.0
         tau_l = 0.0
         tau_r = 0.0
-        k_l = 0.0
-        k_r = 0.0
+        lin = GEN_LIN0 + LIN_SIZE * i
+        gen[lin + LIN_F22] = 0.0
         tx_l = 0.0
         tx_r = 0.0
         flange = 0.0
@@ -474,16 +482,17 @@ def rhs(
             om = om_l if side == 0 else om_r
             cosd = math.cos(delta)
             sind = math.sin(delta)
-            n_load = q / cosd
+            inv_cos = 1.0 / cosd
+            n_load = q * inv_cos
             cbrt_n = n_load ** (1.0 / 3.0)
             a = crow[A_COEF_L + side] * cbrt_n
             bb = crow[B_COEF_L + side] * cbrt_n
-            xi_x = (V - yc * psi_abs_rate - om * r) / Vc
+            xi_x = (V - yc * psi_abs_rate - om * r) * inv_v
             # Lateral creepage along the contact plane's lateral axis (0, cos d, +-sin d): the
             # wheel's lateral motion follows the rail surface (no penetration), so y' maps to
             # y' / cos d; the yaw slip -V psi is horizontal and projects with cos d.
-            xi_y = vy_rel / (Vc * cosd) - p_w * cosd
-            spin = (psi_abs_rate * cosd - sgn * om * sind) / Vc
+            xi_y = vy_rel * inv_v * inv_cos - p_w * cosd
+            spin = (psi_abs_rate * cosd - sgn * om * sind) * inv_v
             if n_load > 0.0:
                 tx, ty, mz = creep_force_nb(
                     law, xi_x, xi_y, spin, a, bb, n_load, mu, G,
@@ -507,17 +516,20 @@ def rhs(
             # by magnitude, which equals Tx xi_x + Ty xi_y whenever a force opposes its creepage.
             power = V * (abs(tx * xi_x) + abs(ty * xi_y))
             wear_total += power
-            # d(tau)/d(Omega) = -r^2 f11 / V with Kalker's linear slope f11 = G a b C11: the
-            # stiffest the spin can be (saturating laws are softer).
-            k_spin = r * r * G * a * bb * crow[C11_L + side]
+            # Kalker's linear slopes (the stiffest the creep can be; saturating laws are
+            # softer) for the integrator's linear part: creep damps yaw, spin and lateral
+            # velocity with rates ~ f / (m V), the model's stiffest modes at low speed.
+            gab = G * a * bb
+            gen[lin + LIN_F11_L + side] = gab * crow[C11_L + side] * inv_v
+            gen[lin + LIN_YC_L + side] = yc
+            gen[lin + LIN_R_L + side] = r
+            gen[lin + LIN_F22] += gab * crow[C22_L + side] * inv_v
             if side == 0:
                 tau_l = -r * tx
                 tx_l = tx
-                k_l = k_spin
             else:
                 tau_r = -r * tx
                 tx_r = tx
-                k_r = k_spin
             if want_outputs:
                 row = 2 * i + side
                 wheel_out[row, W_XI_X] = xi_x
@@ -548,23 +560,14 @@ def rhs(
         slip_l = 0.0
         slip_r = 0.0
         n_fp = max(0.0, x[NORMAL0 + i])
-        jac = GEN_JAC0 + 3 * i
-        gen[jac + 2] = 0.0
         if kind == KIND_RIGID:
             dom = (tau_l + tau_r) / P[P_I_WS_SPIN]
             dx[isp] = dom
             dx[isp + 1] = dom
-            gen[jac] = -(k_l + k_r) / (P[P_I_WS_SPIN] * Vc)
-            gen[jac + 1] = gen[jac]
         elif kind == KIND_IRW:
             dx[isp] = tau_l / P[P_I_WHEEL]
             dx[isp + 1] = tau_r / P[P_I_WHEEL]
-            gen[jac] = -k_l / (P[P_I_WHEEL] * Vc)
-            gen[jac + 1] = -k_r / (P[P_I_WHEEL] * Vc)
         else:
-            # Slipping-pair value: an upper bound (a sticking pair adds the shaft's inertia).
-            gen[jac] = -k_l / (P[P_I_WHEEL] * Vc)
-            gen[jac + 1] = -k_r / (P[P_I_WHEEL] * Vc)
             r_d = P[P_R_DISC]
             r_fw = P[P_R_FW]
             slip_l = r_d * om_l - r_fw * om_a
@@ -576,6 +579,10 @@ def rhs(
             dx[isp] = (tau_l - r_d * f_l) / P[P_I_WHEEL]
             dx[isp + 1] = (tau_r - r_d * f_r) / P[P_I_WHEEL]
             dx[isp + 2] = r_fw * (f_l + f_r) / P[P_I_AUX]
+            cap = P[P_MU_F] * n_fp
+            band = P[P_STICK_BAND]
+            gen[lin + LIN_STICK_L] = 1.0 if abs(slip_l) < band and abs(f_l) < cap else 0.0
+            gen[lin + LIN_STICK_R] = 1.0 if abs(slip_r) < band and abs(f_r) < cap else 0.0
         fric_power = abs(f_l * slip_l) + abs(f_r * slip_r)
         fric_total += fric_power
 
@@ -670,8 +677,8 @@ def _poly(c, z):
 @njit(cache=True)
 def _etd_weights(z):
     """exp(z), exp(z/2), phi1(z/2) = (exp(z/2) - 1)/(z/2), and ETDRK4's f1, f2, f3 at z = h c."""
-    e = math.exp(z)
     e2 = math.exp(0.5 * z)
+    e = e2 * e2
     if abs(z) < 1.0:
         zh = 0.5 * z
         phi = 1.0 + zh * (0.5 + zh * (1 / 6 + zh * (1 / 24 + zh * (1 / 120 + zh * (1 / 720
@@ -685,16 +692,325 @@ def _etd_weights(z):
 
 
 @njit(cache=True)
-def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
+def _sym_eig(S, nb, Q, lam):
+    """S = Q diag(lam) Q^T for the symmetric leading nb x nb block of S (nb <= 3), by cyclic
+    Jacobi rotations (robust for the near-equal and zero eigenvalues these blocks have).
+    S is overwritten."""
+    for p in range(nb):
+        for q in range(nb):
+            Q[p, q] = 1.0 if p == q else 0.0
+    for _sweep in range(10):
+        off = 0.0
+        scale = 0.0
+        for p in range(nb):
+            scale += abs(S[p, p])
+            for q in range(p + 1, nb):
+                off += abs(S[p, q])
+        # The residual off-diagonal goes to the explicit part, so 1e-8 of the scale is plenty.
+        if off <= 1e-8 * scale or off == 0.0:
+            break
+        for p in range(nb - 1):
+            for q in range(p + 1, nb):
+                apq = S[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (S[q, q] - S[p, p]) / (2.0 * apq)
+                t = math.copysign(1.0, theta) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                cs = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * cs
+                for k in range(nb):
+                    skp = S[k, p]
+                    skq = S[k, q]
+                    S[k, p] = cs * skp - sn * skq
+                    S[k, q] = sn * skp + cs * skq
+                for k in range(nb):
+                    spk = S[p, k]
+                    sqk = S[q, k]
+                    S[p, k] = cs * spk - sn * sqk
+                    S[q, k] = sn * spk + cs * sqk
+                for k in range(nb):
+                    qkp = Q[k, p]
+                    qkq = Q[k, q]
+                    Q[k, p] = cs * qkp - sn * qkq
+                    Q[k, q] = sn * qkp + cs * qkq
+        if nb == 2:  # one rotation diagonalises a 2 x 2 exactly
+            break
+    for p in range(nb):
+        lam[p] = S[p, p]
+
+
+@njit(cache=True)
+def _modal(v, idx, T, out):
+    """out[i] = T[i] v[idx[i]]: each wheelset's block slots in its modal coordinates."""
+    for i in range(4):
+        for p in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += T[i, p, k] * v[idx[i, k]]
+            out[i, p] = acc
+
+
+@njit(cache=True)
+def _unmodal(zB, out, idx, Ti, rigid):
+    """out[idx[i]] = Ti[i] zB[i]; a rigid wheelset's right spin slot is then set equal to its
+    left one (the core stores that one spin twice)."""
+    for i in range(4):
+        for k in range(4):
+            acc = 0.0
+            for p in range(4):
+                acc += Ti[i, k, p] * zB[i, p]
+            out[idx[i, k]] = acc
+        if rigid[i]:
+            out[SPIN0 + 3 * i + 1] = out[SPIN0 + 3 * i]
+
+
+@njit(cache=True)
+def _invert4(A, Ai, W):
+    """Ai <- A^-1 for a 4 x 4 A by Gauss-Jordan elimination with partial pivoting (W: 4 x 8)."""
+    for r in range(4):
+        for k in range(4):
+            W[r, k] = A[r, k]
+            W[r, 4 + k] = 1.0 if r == k else 0.0
+    for col in range(4):
+        piv = col
+        for r in range(col + 1, 4):
+            if abs(W[r, col]) > abs(W[piv, col]):
+                piv = r
+        if piv != col:
+            for k in range(8):
+                t = W[col, k]
+                W[col, k] = W[piv, k]
+                W[piv, k] = t
+        d = W[col, col]
+        for k in range(8):
+            W[col, k] /= d
+        for r in range(4):
+            if r != col:
+                f = W[r, col]
+                if f != 0.0:
+                    for k in range(8):
+                        W[r, k] -= f * W[col, k]
+    for r in range(4):
+        for k in range(4):
+            Ai[r, k] = W[r, 4 + k]
+
+
+MODE_RIGID, MODE_FREE, MODE_STICK_L, MODE_STICK_R, MODE_STICK_BOTH = 0, 1, 2, 3, 4
+N_MODES = 5
+WS_HEADER = 2  # workspace: [1.0 once initialised, the step h it was built for], then the arrays
+WS_SIZE = (
+    WS_HEADER + 9 + 9 + 3 + 3 + 2 * 80 + 3 * 10 + 32 + 12 + 4 + 2 * 64 + 7 * N_STATE + 5 + 15 * 16
+)
+
+
+def new_workspace(n_cars: int | None = None) -> np.ndarray:
+    """A fresh workspace for ``advance_ws`` (one car), or (n_cars, WS_SIZE) for a batch."""
+    return np.zeros(WS_SIZE if n_cars is None else (n_cars, WS_SIZE))
+
+
+REFRESH_TOL = 0.1  # relative change of a wheel's f11 that rebuilds its block (_linear_part)
+
+
+@njit(cache=True)
+def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
+    """Per spin mode m (MODE_*): A[m] maps a wheelset's slots (yaw rate, left, right, shaft
+    spin) to (yaw rate, cluster spins..., in-cluster slips or unused), Ai[m] = A[m]^-1.
+
+    Wheels locked together (a rigid axle; an FCIRW wheel whose friction pair sticks, with the
+    shaft and the other wheel if it sticks too) turn as one momentum-weighted cluster spin of
+    inertia inertia[m, j]; on_l / on_r[m, j] say whether the left / right wheel's creep acts
+    on cluster j. The slips inside a cluster are held by friction, not creep.
+    """
+    i_w = P[P_I_WHEEL]
+    i_a = P[P_I_AUX]
+    r_d = P[P_R_DISC]
+    r_fw = P[P_R_FW]
+    rho = r_d / r_fw  # the shaft turns rho times as fast as a wheel it sticks to
+    for m in range(N_MODES):
+        for p in range(4):
+            for k in range(4):
+                A[m, p, k] = 0.0
+        A[m, 0, 0] = 1.0
+        for j in range(2):
+            on_l[m, j] = 0.0
+            on_r[m, j] = 0.0
+            inertia[m, j] = 1.0
+    # Rigid: one spin (stored twice; the second slot minus the first is always zero).
+    n_cl[MODE_RIGID] = 1
+    A[MODE_RIGID, 1, 1] = 1.0
+    A[MODE_RIGID, 2, 2] = 1.0
+    A[MODE_RIGID, 2, 1] = -1.0
+    A[MODE_RIGID, 3, 3] = 1.0
+    inertia[MODE_RIGID, 0] = P[P_I_WS_SPIN]
+    on_l[MODE_RIGID, 0] = 1.0
+    on_r[MODE_RIGID, 0] = 1.0
+    # Free wheels (IRW, or FCIRW with both pairs slipping): the slipping wheel's inertia.
+    n_cl[MODE_FREE] = 2
+    for k in range(1, 4):
+        A[MODE_FREE, k, k] = 1.0
+    inertia[MODE_FREE, 0] = i_w
+    inertia[MODE_FREE, 1] = i_w
+    on_l[MODE_FREE, 0] = 1.0
+    on_r[MODE_FREE, 1] = 1.0
+    # One pair sticking: that wheel with the shaft, and the free wheel.
+    for m in (MODE_STICK_L, MODE_STICK_R):
+        ks = 1 if m == MODE_STICK_L else 2
+        kf = 3 - ks
+        n_cl[m] = 2
+        inertia[m, 0] = i_w + i_a * rho * rho
+        inertia[m, 1] = i_w
+        A[m, 1, ks] = i_w / inertia[m, 0]
+        A[m, 1, 3] = i_a * rho / inertia[m, 0]
+        A[m, 2, kf] = 1.0
+        A[m, 3, ks] = r_d
+        A[m, 3, 3] = -r_fw
+        if m == MODE_STICK_L:
+            on_l[m, 0] = 1.0
+            on_r[m, 1] = 1.0
+        else:
+            on_r[m, 0] = 1.0
+            on_l[m, 1] = 1.0
+    # Both sticking: both wheels and the shaft as one.
+    m = MODE_STICK_BOTH
+    n_cl[m] = 1
+    inertia[m, 0] = 2.0 * i_w + i_a * rho * rho
+    A[m, 1, 1] = i_w / inertia[m, 0]
+    A[m, 1, 2] = i_w / inertia[m, 0]
+    A[m, 1, 3] = i_a * rho / inertia[m, 0]
+    A[m, 2, 1] = r_d
+    A[m, 2, 3] = -r_fw
+    A[m, 3, 2] = r_d
+    A[m, 3, 3] = -r_fw
+    on_l[m, 0] = 1.0
+    on_r[m, 0] = 1.0
+    has_fcirw = False
+    for i in range(4):
+        if int(P[P_KIND0 + i]) == KIND_FCIRW:
+            has_fcirw = True
+    for m in range(N_MODES):
+        if m < MODE_STICK_L or has_fcirw:  # only an FCIRW uses the sticking modes
+            _invert4(A[m], Ai[m], W)
+        else:
+            Ai[m] = A[m]
+
+
+@njit(cache=True)
+def _linear_part(
+    P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
+    held_lat, fresh_lat,
+):  # fmt: skip
+    """The exponential integrator's stiff linear part at the current state, from rhs's scratch.
+
+    Creep damping -M^-1 C / V with Kalker's linear slopes (the stiffest the creep can be):
+    each wheelset's lateral velocity (diagonal, f22), and its yaw rate with its cluster spins
+    (f11; see _spin_clusters) as one symmetric block in mass-scaled coordinates, diagonalised:
+    an IRW's wheels follow the yaw, so no diagonal would do. Per wheelset i: T[i] maps the slots
+    (yaw rate, left, right, shaft spin) to modal coordinates, Ti[i] back; c receives the modal
+    diagonal [1/s] at VEL + WS0 + 2 i (lateral) and at the four slots (yaw rate, spins).
+
+    A block is rebuilt (fresh[i] = True) only when its spin mode changed or a wheel's f11 moved
+    by more than REFRESH_TOL since the last build (held[i] = mode, f11 left, f11 right; mode -1
+    forces it): a linear part that far off leaves a residual rate below 0.1 |c| in the explicit
+    part, well inside RK4's stability, and the eigen-decomposition is most of this function's
+    cost. The lateral rate is likewise held (held_lat, fresh_lat) to spare its weights.
+    """
+    i_z = P[P_I_WS_Z]
+    msq[0] = math.sqrt(i_z)
+    for i in range(4):
+        lin = GEN_LIN0 + LIN_SIZE * i
+        f_l = gen[lin + LIN_F11_L]
+        f_r = gen[lin + LIN_F11_R]
+        gy_l = gen[lin + LIN_YC_L]
+        gy_r = gen[lin + LIN_YC_R]
+        r_l = gen[lin + LIN_R_L]
+        r_r = gen[lin + LIN_R_R]
+        c_lat = -(gen[lin + LIN_F22] + 2.0 * P[P_CPY]) / P[P_M_WS]
+        fresh_lat[i] = abs(c_lat - held_lat[i]) > REFRESH_TOL * abs(held_lat[i])
+        if fresh_lat[i]:
+            held_lat[i] = c_lat
+            c[VEL + WS0 + 2 * i] = c_lat
+        kind = int(P[P_KIND0 + i])
+        if kind == KIND_RIGID:
+            m = MODE_RIGID
+        elif kind == KIND_IRW:
+            m = MODE_FREE
+        else:
+            sl = gen[lin + LIN_STICK_L] > 0.5
+            sr = gen[lin + LIN_STICK_R] > 0.5
+            if sl and sr:
+                m = MODE_STICK_BOTH
+            elif sl:
+                m = MODE_STICK_L
+            elif sr:
+                m = MODE_STICK_R
+            else:
+                m = MODE_FREE
+        fresh[i] = (
+            held[i, 0] != m
+            or abs(f_l - held[i, 1]) > REFRESH_TOL * held[i, 1]
+            or abs(f_r - held[i, 2]) > REFRESH_TOL * held[i, 2]
+        )
+        if not fresh[i]:
+            continue
+        held[i, 0] = m
+        held[i, 1] = f_l
+        held[i, 2] = f_r
+        ncl = n_cl[m]
+        nb = 1 + ncl
+        S[0, 0] = (f_l * gy_l * gy_l + f_r * gy_r * gy_r) / i_z
+        for j in range(ncl):
+            msq[1 + j] = math.sqrt(inertia[m, j])
+            S[0, 1 + j] = (on_l[m, j] * f_l * gy_l * r_l + on_r[m, j] * f_r * gy_r * r_r) / (
+                msq[0] * msq[1 + j]
+            )
+            S[1 + j, 0] = S[0, 1 + j]
+            S[1 + j, 1 + j] = (on_l[m, j] * f_l * r_l * r_l + on_r[m, j] * f_r * r_r * r_r) / (
+                inertia[m, j]
+            )
+        if ncl == 2:
+            S[1, 2] = 0.0
+            S[2, 1] = 0.0
+        _sym_eig(S, nb, Q, lam)
+        # T = blockdiag(Q^T M^(1/2), I) A[m] and Ti = A[m]^-1 blockdiag(M^(-1/2) Q, I).
+        for p in range(4):
+            if p < nb:
+                for k in range(4):
+                    acc = 0.0
+                    for q in range(nb):
+                        acc += Q[q, p] * msq[q] * A[m, q, k]
+                    T[i, p, k] = acc
+                for k in range(4):
+                    acc = 0.0
+                    for q in range(nb):
+                        acc += Ai[m, k, q] * Q[q, p] / msq[q]
+                    Ti[i, k, p] = acc
+            else:
+                for k in range(4):
+                    T[i, p, k] = A[m, p, k]
+                    Ti[i, k, p] = Ai[m, k, p]
+        for p in range(4):
+            cb[i, p] = -lam[p] if p < nb else 0.0
+
+
+@njit(cache=True)
+def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
     """Advance x in place by n_steps fixed steps of dt [s].
 
     Scheme P[P_SCHEME]: SCHEME_RK4, the classic Runge-Kutta 4; or SCHEME_ETDRK4, Cox and
-    Matthews' exponential RK4 with the wheel spins' diagonal Jacobian (frozen over the step)
-    integrated exactly, so the stiff spin modes at low speed no longer bound the step; for every
-    other state it is the same RK4.
+    Matthews' exponential RK4 whose linear part, frozen over each step and integrated exactly,
+    is the creep damping of each wheelset (lateral velocity; yaw rate and wheel spins as one
+    block, in its modal coordinates) and the bogie yaw dampers' damping: the stiff real modes,
+    up to ~5000 1/s at low speed, then no longer bound the step. On a linear part of zero it
+    is the same RK4.
     Returns (status, steps_done): status 0 ok, 1 non-finite state, 2 a wheelset's lateral
     displacement beyond y_limit [m] (past the contact table: derailment). The state is left at
     the last finite step.
+
+    ws: the exponential scheme's workspace (``workspace_size()`` floats) carried from call to
+    call of one car, so that a run cut into control periods neither rebuilds the linear part
+    nor its weights at each call; results do not depend on the cut. ws[0] = 0 (a new
+    workspace, ``new_workspace()``) makes the call initialise it: set it so whenever the car's
+    parameters or its state are replaced (a reset).
     """
     n = x.shape[0]
     k1 = np.empty(n)
@@ -713,56 +1029,203 @@ def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
     crow = np.empty(N_COLUMNS)
     gen = np.empty(GEN_SIZE)
     etd = int(P[P_SCHEME]) == SCHEME_ETDRK4
-    c = np.zeros(n)  # diagonal linear part (only the spins' entries are nonzero)
-    E = np.ones(n)
-    E2 = np.ones(n)
-    PH = np.ones(n)
-    W1 = np.full(n, 1.0 / 6.0)
-    W2 = np.full(n, 1.0 / 3.0)
-    W3 = np.full(n, 1.0 / 6.0)
     h = dt
+    # rhs's want_outputs (nout) as a runtime value: a literal True / False would make numba compile
+    # rhs once per literal (~3-4 s more on a fresh machine).
+    nout = n_steps < 0
+    if not etd:
+        for step in range(n_steps):
+            for k in range(n):
+                x_prev[k] = x[k]
+            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow,
+                gen)  # fmt: skip
+            for k in range(n):
+                xa[k] = x[k] + 0.5 * h * k1[k]
+            rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
+                gen)  # fmt: skip
+            for k in range(n):
+                xb[k] = x[k] + 0.5 * h * k2[k]
+            rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
+                gen)  # fmt: skip
+            for k in range(n):
+                xc[k] = x[k] + h * k3[k]
+            rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
+                gen)  # fmt: skip
+            for k in range(n):
+                x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+            if not _all_finite(x):
+                for k in range(n):
+                    x[k] = x_prev[k]
+                return 1, step
+            for i in range(4):
+                if abs(x[WS0 + 2 * i]) > y_limit:
+                    return 2, step + 1
+        return 0, n_steps
+
+    # ---- ETDRK4: diagonal linear part on some slots, 4 x 4 blocks in modal coordinates --------
+    # Wheelset i's block slots idx[i] = (yaw rate, left, right, shaft spin) are stepped in their
+    # modal coordinates zb = T[i] x[idx[i]] (small arrays, suffix B); the lateral velocities and
+    # the bogie yaw rates have a diagonal linear part c in place; every other slot has c = 0,
+    # where the formulas reduce to RK4's.
+    fb = ws
+    o = WS_HEADER
+    S = fb[o : o + 9].reshape((3, 3))
+    o += 9
+    Q = fb[o : o + 9].reshape((3, 3))
+    o += 9
+    lam = fb[o : o + 3]
+    o += 3
+    msq = fb[o : o + 3]
+    o += 3
+    A = fb[o : o + 80].reshape((N_MODES, 4, 4))
+    o += 80
+    Ai = fb[o : o + 80].reshape((N_MODES, 4, 4))
+    o += 80
+    inertia = fb[o : o + 10].reshape((N_MODES, 2))
+    o += 10
+    on_l = fb[o : o + 10].reshape((N_MODES, 2))
+    o += 10
+    on_r = fb[o : o + 10].reshape((N_MODES, 2))
+    o += 10
+    W = fb[o : o + 32].reshape((4, 8))
+    o += 32
+    held = fb[o : o + 12].reshape((4, 3))  # the blocks' (mode, f11 left, f11 right) when built
+    o += 12
+    held_lat = fb[o : o + 4]  # the lateral rates when last set (inf forces the first)
+    o += 4
+    T = fb[o : o + 64].reshape((4, 4, 4))
+    o += 64
+    Ti = fb[o : o + 64].reshape((4, 4, 4))
+    o += 64
+    c = fb[o : o + n]
+    E = fb[o + n : o + 2 * n]
+    E2 = fb[o + 2 * n : o + 3 * n]
+    PH = fb[o + 3 * n : o + 4 * n]
+    W1 = fb[o + 4 * n : o + 5 * n]
+    W2 = fb[o + 5 * n : o + 6 * n]
+    W3 = fb[o + 6 * n : o + 7 * n]
+    o += 7 * n
+    n_cl_f = fb[o : o + N_MODES]  # cluster counts per mode, stored as floats
+    o += N_MODES
+    blocks = fb[o : o + 15 * 16].reshape((15, 4, 4))
+    cb, EB, E2B, PHB = blocks[0], blocks[1], blocks[2], blocks[3]
+    W1B, W2B, W3B = blocks[4], blocks[5], blocks[6]
+    zB, zaB, zbB, zcB = blocks[7], blocks[8], blocks[9], blocks[10]
+    k1B, k2B, k3B, k4B = blocks[11], blocks[12], blocks[13], blocks[14]
+    ib = np.empty(16 + N_MODES, np.int64)
+    idx = ib[:16].reshape((4, 4))
+    n_cl = ib[16:]
+    bb = np.zeros(12, np.bool_)
+    fresh = bb[0:4]
+    fresh_lat = bb[4:8]
+    rigid = bb[8:12]
+    for i in range(4):
+        idx[i, 0] = VEL + WS0 + 2 * i + 1
+        for k in range(3):
+            idx[i, 1 + k] = SPIN0 + 3 * i + k
+        rigid[i] = int(P[P_KIND0 + i]) == KIND_RIGID
+    if ws[0] != 1.0 or ws[1] != h:
+        # New workspace (or a new step): clusters, defaults, the constant bogie part; every
+        # block and lateral rate is built at the first step (held = -1, inf).
+        _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl_f, W)
+        held[:, :] = -1.0
+        held_lat[:] = np.inf
+        c[:] = 0.0
+        E[:] = 1.0
+        E2[:] = 1.0
+        PH[:] = 1.0
+        W1[:] = 1.0 / 6.0
+        W2[:] = 1.0 / 3.0
+        W3[:] = 1.0 / 6.0
+        cb[:, :] = 0.0
+        EB[:, :] = 1.0
+        E2B[:, :] = 1.0
+        PHB[:, :] = 1.0
+        W1B[:, :] = 1.0 / 6.0
+        W2B[:, :] = 1.0 / 3.0
+        W3B[:, :] = 1.0 / 6.0
+        # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate.
+        c_bogie = -2.0 * (P[P_C_YAW] * P[P_D_YAW] ** 2 + P[P_CSX] * P[P_D2] ** 2) / P[P_I_BOG_Z]
+        for j in range(2):
+            k = VEL + BOGIE0 + 3 * j + 2
+            c[k] = c_bogie
+            E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c_bogie)
+        ws[0] = 1.0
+        ws[1] = h
+    for m in range(N_MODES):
+        n_cl[m] = int(n_cl_f[m])
     for step in range(n_steps):
         for k in range(n):
             x_prev[k] = x[k]
-        rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, False, rows, ss, crow, gen)
-        if etd:
-            for j in range(12):
-                k = SPIN0 + j
-                c[k] = gen[GEN_JAC0 + j]
+        rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen)
+        _linear_part(
+            P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
+            held_lat, fresh_lat,
+        )  # fmt: skip
+        for i in range(4):
+            if fresh_lat[i]:
+                k = VEL + WS0 + 2 * i
                 E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c[k])
-            # N = f - c x; stage a = E2 x + (h/2) phi N1 reduces to x + h/2 k1 where c = 0.
-            for k in range(n):
-                xa[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k1[k] - c[k] * x[k])
-        else:
-            for k in range(n):
-                xa[k] = x[k] + 0.5 * h * k1[k]
-        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, False, rows, ss, crow, gen)
-        if etd:
-            for k in range(n):
-                xb[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k2[k] - c[k] * xa[k])
-        else:
-            for k in range(n):
-                xb[k] = x[k] + 0.5 * h * k2[k]
-        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, False, rows, ss, crow, gen)
-        if etd:
-            for k in range(n):
-                n1 = k1[k] - c[k] * x[k]
-                n3 = k3[k] - c[k] * xb[k]
-                xc[k] = E2[k] * xa[k] + 0.5 * h * PH[k] * (2.0 * n3 - n1)
-        else:
-            for k in range(n):
-                xc[k] = x[k] + h * k3[k]
-        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, False, rows, ss, crow, gen)
-        if etd:
-            for k in range(n):
-                n1 = k1[k] - c[k] * x[k]
-                n2 = k2[k] - c[k] * xa[k]
-                n3 = k3[k] - c[k] * xb[k]
-                n4 = k4[k] - c[k] * xc[k]
-                x[k] = E[k] * x[k] + h * (W1[k] * n1 + W2[k] * (n2 + n3) + W3[k] * n4)
-        else:
-            for k in range(n):
-                x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+            if fresh[i]:
+                for p in range(4):
+                    if cb[i, p] == 0.0:  # unused or friction-held coordinate: RK4's weights
+                        EB[i, p], E2B[i, p], PHB[i, p] = 1.0, 1.0, 1.0
+                        W1B[i, p], W2B[i, p], W3B[i, p] = 1 / 6, 1 / 3, 1 / 6
+                    else:
+                        EB[i, p], E2B[i, p], PHB[i, p], W1B[i, p], W2B[i, p], W3B[i, p] = (
+                            _etd_weights(h * cb[i, p])
+                        )
+        _modal(x, idx, T, zB)
+        _modal(k1, idx, T, k1B)
+        # Stage a: E2 z + (h/2) phi (k1 - c z), N = f - c z the explicit part.
+        for k in range(n):  # contiguous and vectorised; the block slots are overwritten below
+            xa[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k1[k] - c[k] * x[k])
+        for i in range(4):
+            for p in range(4):
+                zaB[i, p] = E2B[i, p] * zB[i, p] + 0.5 * h * PHB[i, p] * (
+                    k1B[i, p] - cb[i, p] * zB[i, p]
+                )
+        _unmodal(zaB, xa, idx, Ti, rigid)
+        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen)
+        _modal(k2, idx, T, k2B)
+        for k in range(n):
+            xb[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k2[k] - c[k] * xa[k])
+        for i in range(4):
+            for p in range(4):
+                zbB[i, p] = E2B[i, p] * zB[i, p] + 0.5 * h * PHB[i, p] * (
+                    k2B[i, p] - cb[i, p] * zaB[i, p]
+                )
+        _unmodal(zbB, xb, idx, Ti, rigid)
+        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen)
+        _modal(k3, idx, T, k3B)
+        for k in range(n):
+            n1 = k1[k] - c[k] * x[k]
+            n3 = k3[k] - c[k] * xb[k]
+            xc[k] = E2[k] * xa[k] + 0.5 * h * PH[k] * (2.0 * n3 - n1)
+        for i in range(4):
+            for p in range(4):
+                n1 = k1B[i, p] - cb[i, p] * zB[i, p]
+                n3 = k3B[i, p] - cb[i, p] * zbB[i, p]
+                zcB[i, p] = E2B[i, p] * zaB[i, p] + 0.5 * h * PHB[i, p] * (2.0 * n3 - n1)
+        _unmodal(zcB, xc, idx, Ti, rigid)
+        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen)
+        _modal(k4, idx, T, k4B)
+        for k in range(n):
+            n1 = k1[k] - c[k] * x[k]
+            n2 = k2[k] - c[k] * xa[k]
+            n3 = k3[k] - c[k] * xb[k]
+            n4 = k4[k] - c[k] * xc[k]
+            x[k] = E[k] * x[k] + h * (W1[k] * n1 + W2[k] * (n2 + n3) + W3[k] * n4)
+        for i in range(4):
+            for p in range(4):
+                n1 = k1B[i, p] - cb[i, p] * zB[i, p]
+                n2 = k2B[i, p] - cb[i, p] * zaB[i, p]
+                n3 = k3B[i, p] - cb[i, p] * zbB[i, p]
+                n4 = k4B[i, p] - cb[i, p] * zcB[i, p]
+                zB[i, p] = EB[i, p] * zB[i, p] + h * (
+                    W1B[i, p] * n1 + W2B[i, p] * (n2 + n3) + W3B[i, p] * n4
+                )
+        _unmodal(zB, x, idx, Ti, rigid)
         if not _all_finite(x):
             for k in range(n):
                 x[k] = x_prev[k]
@@ -774,6 +1237,14 @@ def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
 
 
 @njit(cache=True)
+def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
+    """``advance_ws`` with a fresh workspace: the same steps as one call of it (a caller that
+    cuts a run into many calls should keep one workspace per car and use advance_ws)."""
+    ws = np.zeros(WS_SIZE)
+    return advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
+
+
+@njit(cache=True)
 def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out):
     """Fill the output arrays at state x (wheel (8, N_WHEEL_OUT), wheelset (4, N_WS_OUT),
     bodies (3, N_BODY_OUT): car, bogie 0, bogie 1)."""
@@ -782,8 +1253,9 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out)
     ss = np.empty(7)
     crow = np.empty(N_COLUMNS)
     gen = np.empty(GEN_SIZE)
-    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, True, rows, ss,
-        crow, gen)  # fmt: skip
+    with_outputs = x.shape[0] > 0  # a runtime True: see nout in advance_ws
+    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, with_outputs,
+        rows, ss, crow, gen)  # fmt: skip
     return dx
 
 
@@ -798,34 +1270,6 @@ def derivative(x, u, P, ctab, cy0, cdy, trk, ts0, tds):
     ss = np.empty(7)
     crow = np.empty(N_COLUMNS)
     gen = np.empty(GEN_SIZE)
-    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wo, so, bo, False, rows, ss, crow, gen)
+    nout = x.shape[0] < 0  # a runtime False: see advance_ws
+    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wo, so, bo, nout, rows, ss, crow, gen)
     return dx
-
-
-@njit(cache=True, parallel=True)
-def advance_batch(
-    X, U, Ps, ctabs, cy0s, cdys, trks, ts0s, tdss, dt, n_steps, y_limits, status, steps,
-    wheel_out, ws_out, body_out,
-):  # fmt: skip
-    """Advance B cars in parallel (one thread per car) and record their outputs.
-
-    X (B, N_STATE) in place; U (B, N_INPUTS); Ps (B, N_PARAMS); ctabs (B, n_y, N_COLUMNS) with
-    grid origins cy0s and steps cdys (B,); trks (B, n_s, N_TRACK_COLUMNS) padded to a common
-    length, with ts0s, tdss (B,); y_limits (B,). status, steps (B,) int64 receive advance()'s
-    results; wheel_out (B, 8, N_WHEEL_OUT), ws_out (B, 4, N_WS_OUT), body_out (B, 3,
-    N_BODY_OUT) the outputs at the final state. Cars whose status is nonzero on entry are skipped.
-    """
-    B = X.shape[0]
-    for c in prange(B):
-        if status[c] != 0:
-            continue
-        st, done = advance(
-            X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
-            n_steps, y_limits[c],
-        )  # fmt: skip
-        status[c] = st
-        steps[c] = done
-        outputs(
-            X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c],
-            wheel_out[c], ws_out[c], body_out[c],
-        )  # fmt: skip

@@ -242,7 +242,8 @@ def post_step(rows_, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0,
         observe_row(x, ws, body_out[r], prev_cmd[c], trks[c], nrows[c], ts0s[c], tdss[c], f,
                     cfg, scales, scratch, clean[0])  # fmt: skip
         one[0] = c
-        deliver(one, clean, history, noise_z[j : j + 1], noise, False, obs[j : j + 1])
+        # a runtime False: a literal one would make numba compile deliver a second time
+        deliver(one, clean, history, noise_z[j : j + 1], noise, one[0] < 0, obs[j : j + 1])
         # Y/Q (np.max semantics: NaN propagates; then nan -> inf, +-inf -> +-max float)
         ymax = wo[0, L.W_Y_OVER_Q]
         for w in range(1, 8):

@@ -1,8 +1,8 @@
-"""FCIRWVectorEnv: B cars stepped in one compiled call (``core.model.advance_batch``).
+"""FCIRWVectorEnv: B cars stepped as one batch (``core.batch.advance_many``).
 
-A native :class:`gymnasium.vector.VectorEnv`: the physics of every car runs in parallel threads
-(numba ``prange``), observations, rewards and info for the whole batch in one compiled call
-(``_kernels.post_step``). Car k
+A native :class:`gymnasium.vector.VectorEnv`: the physics of the cars runs in a few threads that
+share out contiguous chunks of the batch, in compiled code that releases the GIL; observations,
+rewards and info for the whole batch in one compiled call (``_kernels.post_step``). Car k
 behaves exactly like ``FCIRWEnv`` reset with seed ``seed + k`` (and unseeded resets after it).
 
 Autoreset: ``AutoresetMode.NEXT_STEP`` by default (Gymnasium 1.x): the step after an episode
@@ -14,7 +14,10 @@ and returns the last observation and info in ``info["final_obs"]`` / ``info["fin
 
 from __future__ import annotations
 
+import itertools
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
@@ -27,15 +30,50 @@ from gymnasium.vector.utils import batch_space
 from fcirw_gym.contact.table import N_COLUMNS
 from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
+from fcirw_gym.core.batch import advance_many
 from fcirw_gym.env import _engine as E
 from fcirw_gym.env.fcirw_env import failure_message
 
-# advance_batch runs one short parallel region per control period. With numba's OpenMP layer
-# the idle workers spin between regions, and on a loaded machine that spinning costs ~8 ms per
-# call (20x the physics of one car); the workqueue layer sleeps instead. A user's explicit
-# NUMBA_THREADING_LAYER wins, and the setting has no effect once a parallel layer is running.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+
+def physics_threads() -> int:
+    """Threads that share a batch's physics: NUMBA_NUM_THREADS (numba's default: the CPUs this
+    process may run on), so the one knob users know for numba's parallelism still applies."""
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))
+
+
+#: Chunks of the batch per physics thread (see FCIRWVectorEnv._advance).
+CHUNKS_PER_THREAD = 4
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_SIZE = 0
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The process's shared worker threads (created on first use, at least workers of them).
+
+    Shared by every vector environment, so that many environments do not mean many idle
+    threads.
+    """
+    global _POOL, _POOL_SIZE
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_SIZE < workers:
+            # The smaller pool is dropped, not shut down: another environment may be about to
+            # submit to it; its idle threads exit once it is garbage.
+            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fcirw-physics")
+            _POOL_SIZE = workers
+        return _POOL
+
+
+def _forget_pool() -> None:
+    # A forked child inherits the executor but not its threads: work submitted to it would
+    # never run (and the lock may have been held by a thread that is gone).
+    global _POOL, _POOL_SIZE, _POOL_LOCK
+    _POOL, _POOL_SIZE, _POOL_LOCK = None, 0, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
 
 
 class FCIRWVectorEnv(VectorEnv):
@@ -101,10 +139,15 @@ class FCIRWVectorEnv(VectorEnv):
         self.wheel_out = np.zeros((B, 8, L.N_WHEEL_OUT))
         self.ws_out = np.zeros((B, 4, L.N_WS_OUT))
         self.body_out = np.zeros((B, 3, L.N_BODY_OUT))
+        self._wss = M.new_workspace(B)  # integrator workspaces, kept between steps per car
         self._needs_reset = np.zeros(B, dtype=bool)
         self._all = np.arange(B, dtype=np.int64)
         self._no_failures = np.array([""] * B, dtype=object)
         self._obs = np.zeros((B, self._r.n_obs), dtype=np.float32)
+        self._threads = min(B, physics_threads())
+        # A few chunks per thread for the balancing in _advance; a call costs ~2 us, a car ~100.
+        n = min(B, CHUNKS_PER_THREAD * self._threads)
+        self._chunk_bounds = [round(k * B / n) for k in range(n + 1)]
         self._was_reset = False
         self._renderers: list[Any] = []
         self._last_infos: dict[str, Any] = {}
@@ -148,6 +191,7 @@ class FCIRWVectorEnv(VectorEnv):
         self._ylim[c] = car.vehicle.y_limit
         self.Ps[c] = car.vehicle.params
         self.X[c] = car.x0
+        self._wss[c] = 0.0  # a new car: its integrator workspace starts afresh
         self.U[c] = 0.0
         self.U[c, M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = car.x0[L.NORMAL0 : L.NORMAL0 + 4]
         self._batch.set_car(c, car)
@@ -219,15 +263,11 @@ class FCIRWVectorEnv(VectorEnv):
             self.U[run, M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd[run]
             self.U[run, M.U_ACCEL] = 0.0
         self._status[:] = 0
-        self._status[resetting] = -1  # advance_batch skips cars with a non-zero status
+        self._status[resetting] = -1  # advance_many skips cars with a non-zero status
         self._steps[:] = 0
         e0 = self.X[:, L.WEAR_ENERGY].copy()
         f0 = self.X[:, L.FRICTION_ENERGY].copy()
-        M.advance_batch(
-            self.X, self.U, self.Ps, self._ctabs, self._cy0, self._cdy, self._trks, self._ts0,
-            self._tds, r.s.dt, r.n_sub, self._ylim, self._status, self._steps, self.wheel_out,
-            self.ws_out, self.body_out,
-        )  # fmt: skip
+        self._advance()
         m = run.size
         parts: list[tuple[np.ndarray, dict[str, Any]]] = []
         if m:
@@ -294,6 +334,42 @@ class FCIRWVectorEnv(VectorEnv):
         self._obs = obs
         self._last_infos = infos
         return obs.copy(), rew, term, trunc, infos
+
+    def _advance(self) -> None:
+        """One control period of physics for every car whose status is 0 (in place).
+
+        The batch is cut into contiguous chunks that this thread and the pool's threads take
+        in turn until none is left: a thread slowed down by other load on the machine takes
+        fewer chunks instead of holding the step up (a fixed split would wait for it)."""
+        r = self._r
+        args = (
+            self.X, self.U, self.Ps, self._ctabs, self._cy0, self._cdy, self._trks, self._ts0,
+            self._tds, r.s.dt, r.n_sub, self._ylim, self._status, self._steps, self.wheel_out,
+            self.ws_out, self.body_out, self._wss,
+        )  # fmt: skip
+        if self._threads == 1:
+            advance_many(0, self.num_envs, *args)
+            return
+        bounds = self._chunk_bounds
+        n_chunks = len(bounds) - 1
+        # next() on a shared count is atomic under the GIL: each chunk is taken exactly once.
+        taken = itertools.count()
+
+        def work() -> None:
+            k = next(taken)
+            while k < n_chunks:
+                advance_many(bounds[k], bounds[k + 1], *args)
+                k = next(taken)
+
+        futures = [_pool(self._threads - 1).submit(work) for _ in range(self._threads - 1)]
+        try:
+            work()
+        finally:
+            # Wait for every thread even if this one raised: the arrays stay in use until then.
+            for f in futures:
+                f.exception()
+        for f in futures:
+            f.result()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode is None:

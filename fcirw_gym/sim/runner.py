@@ -145,8 +145,9 @@ class Simulation:
     """One car on one track: owns the state and advances it with the compiled integrator.
 
     dt: integration step [s]. integrator: "etdrk4" (default: exponential RK4 that integrates the
-    stiff wheel-spin modes exactly; RK4 for every other state) or "rk4" (classic Runge-Kutta 4,
-    which needs dt <= 0.5 ms down to 60 km/h). docs/model.md gives the accuracy of both.
+    stiff creep damping of the wheelsets (spins, yaw, lateral velocity) and the yaw dampers
+    exactly; RK4 for every other state) or "rk4" (classic Runge-Kutta 4, which needs
+    dt <= 0.5 ms down to 60 km/h). docs/model.md and docs/performance.md give their accuracy.
     """
 
     def __init__(
@@ -183,6 +184,9 @@ class Simulation:
         self.u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = x[L.NORMAL0 : L.NORMAL0 + 4]
         self._tab = vehicle.table
         self._trk = np.ascontiguousarray(track.values)
+        # The integrator's workspace, carried between calls so that the result of a run does
+        # not depend on how it is cut into calls (see core.model.advance_ws).
+        self._ws = M.new_workspace()
         self.wheel_out = np.zeros((8, L.N_WHEEL_OUT))
         self.ws_out = np.zeros((4, L.N_WS_OUT))
         self.body_out = np.zeros((3, L.N_BODY_OUT))
@@ -195,9 +199,9 @@ class Simulation:
     def advance(self, n_steps: int) -> tuple[int, int]:
         """Advance by n_steps integration steps; returns (status, steps_done)."""
         tab = self._tab
-        status, done = M.advance(
+        status, done = M.advance_ws(
             self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-            self.track.s0, self.track.ds, self.dt, n_steps, self.vehicle.y_limit,
+            self.track.s0, self.track.ds, self.dt, n_steps, self.vehicle.y_limit, self._ws,
         )  # fmt: skip
         self.t += done * self.dt
         return status, done
