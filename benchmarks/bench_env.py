@@ -197,12 +197,81 @@ def run(single_steps: int = 2000, vector_steps: int = 100, repeat: int = 3) -> d
     return out
 
 
+STEP_CASES = (
+    ("paper_reset", None, 0, "passive"), ("paper_curving", None, 0, "passive"),
+    ("straight_hunting", None, 0, "passive"), ("mixed_line", None, 0, "passive"),
+    ("paper_critical_speed", None, 0, "passive"), (None, "test", 101, "passive"),
+    (None, "test", 202, "passive"), (None, "test", 303, "passive"),
+    ("mixed_line", None, 0, "max"), (None, "test", 404, "random"),
+    ("paper_curving", None, 0, "random"),
+)  # fmt: skip
+
+
+def _episode(scenario: str | None, split: str | None, seed: int, policy: str, dt: float):
+    kw: dict[str, Any] = {"dt": dt}
+    if scenario is not None:
+        kw["scenario"] = scenario
+    if split is not None:
+        kw["split"] = split
+    env = gym.make("FCIRW-v0", **kw)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(7)
+    passive = env.unwrapped.command_to_action(1500.0)
+    wear = y2 = ret = yq = 0.0
+    n = 0
+    done = False
+    while not done:
+        if policy == "passive":
+            a = np.full(env.action_space.shape, passive, np.float32)
+        elif policy == "max":
+            a = np.ones(env.action_space.shape, np.float32)
+        else:
+            a = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+        _, r, te, tr, info = env.step(a)
+        done = te or tr
+        wear += info["wear_power"]
+        y2 += float(np.mean(info["y_rel"] ** 2))
+        ret += r
+        yq = max(yq, info["yq_max"])
+        n += 1
+    env.close()
+    return info["scenario"], np.array([wear / n, np.sqrt(y2 / n), ret, yq])
+
+
+def step_accuracy(dts=(1e-3, 2e-3), reference_dt: float = 2.5e-4) -> list[dict[str, Any]]:
+    """Episode-level effect of the environment's integration step (docs/performance.md): per
+    case of STEP_CASES, mean wear power, RMS lateral displacement, return and peak Y/Q of a whole
+    episode at each dt, in % against reference_dt. A few minutes."""
+    from tqdm import tqdm
+
+    rows = []
+    for sc, split, seed, pol in tqdm(STEP_CASES, desc="env step accuracy"):
+        name, ref = _episode(sc, split, seed, pol, reference_dt)
+        row: dict[str, Any] = {"scenario": name, "policy": pol}
+        for dt in dts:
+            _, v = _episode(sc, split, seed, pol, dt)
+            rel = 100.0 * (v / ref - 1.0)
+            row[f"{dt * 1e3:g}ms"] = dict(zip(("wear", "rms_y", "return", "yq_max"),
+                                              (float(x) for x in rel), strict=True))  # fmt: skip
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
     ap.add_argument("--single-steps", type=int, default=2000)
     ap.add_argument("--vector-steps", type=int, default=100)
+    ap.add_argument(
+        "--step-accuracy",
+        action="store_true",
+        help="only the episode-level effect of dt = 1 and 2 ms (docs/performance.md)",
+    )
     args = ap.parse_args()
+    if args.step_accuracy:
+        for row in step_accuracy():
+            print(row)
+        return
     res = run(args.single_steps, args.vector_steps, args.repeat)
     print(f"medians of {res['repeat']} interleaved rounds")
     print("single environment (steps/s, one step = 10 ms of simulated time):")
