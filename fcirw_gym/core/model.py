@@ -992,6 +992,48 @@ def _linear_part(
             cb[i, p] = -lam[p] if p < nb else 0.0
 
 
+@njit(cache=True, inline="always")
+def _after_step(x, x_prev, y_limit):
+    """The check after each step: 1 (and x restored to x_prev) for a non-finite state, 2 for a
+    wheelset beyond y_limit [m] (derailment; the step counts as done), else 0."""
+    if not _all_finite(x):
+        for k in range(x.shape[0]):
+            x[k] = x_prev[k]
+        return 1
+    for i in range(4):
+        if abs(x[WS0 + 2 * i]) > y_limit:
+            return 2
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _etd_half(out, z, k, zs, c, E2, PH, h):
+    """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
+    k - c zs is the explicit part N = f - c z at the stage's state."""
+    for j in range(out.shape[0]):
+        out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
+
+
+@njit(cache=True, inline="always")
+def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
+    """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
+    for j in range(out.shape[0]):
+        n1 = k1[j] - c[j] * z[j]
+        n3 = k3[j] - c[j] * zb[j]
+        out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
+
+
+@njit(cache=True, inline="always")
+def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
+    """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
+    for j in range(z.shape[0]):
+        n1 = k1[j] - c[j] * z[j]
+        n2 = k2[j] - c[j] * za[j]
+        n3 = k3[j] - c[j] * zb[j]
+        n4 = k4[j] - c[j] * zc[j]
+        z[j] = E[j] * z[j] + h * (W1[j] * n1 + W2[j] * (n2 + n3) + W3[j] * n4)
+
+
 @njit(cache=True)
 def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
     """Advance x in place by n_steps fixed steps of dt [s].
@@ -1053,13 +1095,9 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
                 gen)  # fmt: skip
             for k in range(n):
                 x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-            if not _all_finite(x):
-                for k in range(n):
-                    x[k] = x_prev[k]
-                return 1, step
-            for i in range(4):
-                if abs(x[WS0 + 2 * i]) > y_limit:
-                    return 2, step + 1
+            st = _after_step(x, x_prev, y_limit)
+            if st != 0:
+                return st, step + (st == 2)
         return 0, n_steps
 
     # ---- ETDRK4: diagonal linear part on some slots, 4 x 4 blocks in modal coordinates --------
@@ -1112,6 +1150,11 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     W1B, W2B, W3B = blocks[4], blocks[5], blocks[6]
     zB, zaB, zbB, zcB = blocks[7], blocks[8], blocks[9], blocks[10]
     k1B, k2B, k3B, k4B = blocks[11], blocks[12], blocks[13], blocks[14]
+    flat = blocks.reshape((15, 16))  # the same blocks as flat vectors, for the stage formulas
+    cb1, EB1, E2B1, PHB1 = flat[0], flat[1], flat[2], flat[3]
+    W1B1, W2B1, W3B1 = flat[4], flat[5], flat[6]
+    zB1, zaB1, zbB1, zcB1 = flat[7], flat[8], flat[9], flat[10]
+    k1B1, k2B1, k3B1, k4B1 = flat[11], flat[12], flat[13], flat[14]
     ib = np.empty(16 + N_MODES, np.int64)
     idx = ib[:16].reshape((4, 4))
     n_cl = ib[16:]
@@ -1177,62 +1220,29 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
                         )
         _modal(x, idx, T, zB)
         _modal(k1, idx, T, k1B)
-        # Stage a: E2 z + (h/2) phi (k1 - c z), N = f - c z the explicit part.
-        for k in range(n):  # contiguous and vectorised; the block slots are overwritten below
-            xa[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k1[k] - c[k] * x[k])
-        for i in range(4):
-            for p in range(4):
-                zaB[i, p] = E2B[i, p] * zB[i, p] + 0.5 * h * PHB[i, p] * (
-                    k1B[i, p] - cb[i, p] * zB[i, p]
-                )
+        # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
+        # overwritten by _unmodal) and on the blocks' modal coordinates alike.
+        _etd_half(xa, x, k1, x, c, E2, PH, h)
+        _etd_half(zaB1, zB1, k1B1, zB1, cb1, E2B1, PHB1, h)
         _unmodal(zaB, xa, idx, Ti, rigid)
         rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k2, idx, T, k2B)
-        for k in range(n):
-            xb[k] = E2[k] * x[k] + 0.5 * h * PH[k] * (k2[k] - c[k] * xa[k])
-        for i in range(4):
-            for p in range(4):
-                zbB[i, p] = E2B[i, p] * zB[i, p] + 0.5 * h * PHB[i, p] * (
-                    k2B[i, p] - cb[i, p] * zaB[i, p]
-                )
+        _etd_half(xb, x, k2, xa, c, E2, PH, h)
+        _etd_half(zbB1, zB1, k2B1, zaB1, cb1, E2B1, PHB1, h)
         _unmodal(zbB, xb, idx, Ti, rigid)
         rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k3, idx, T, k3B)
-        for k in range(n):
-            n1 = k1[k] - c[k] * x[k]
-            n3 = k3[k] - c[k] * xb[k]
-            xc[k] = E2[k] * xa[k] + 0.5 * h * PH[k] * (2.0 * n3 - n1)
-        for i in range(4):
-            for p in range(4):
-                n1 = k1B[i, p] - cb[i, p] * zB[i, p]
-                n3 = k3B[i, p] - cb[i, p] * zbB[i, p]
-                zcB[i, p] = E2B[i, p] * zaB[i, p] + 0.5 * h * PHB[i, p] * (2.0 * n3 - n1)
+        _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
+        _etd_third(zcB1, zB1, zaB1, zbB1, k1B1, k3B1, cb1, E2B1, PHB1, h)
         _unmodal(zcB, xc, idx, Ti, rigid)
         rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k4, idx, T, k4B)
-        for k in range(n):
-            n1 = k1[k] - c[k] * x[k]
-            n2 = k2[k] - c[k] * xa[k]
-            n3 = k3[k] - c[k] * xb[k]
-            n4 = k4[k] - c[k] * xc[k]
-            x[k] = E[k] * x[k] + h * (W1[k] * n1 + W2[k] * (n2 + n3) + W3[k] * n4)
-        for i in range(4):
-            for p in range(4):
-                n1 = k1B[i, p] - cb[i, p] * zB[i, p]
-                n2 = k2B[i, p] - cb[i, p] * zaB[i, p]
-                n3 = k3B[i, p] - cb[i, p] * zbB[i, p]
-                n4 = k4B[i, p] - cb[i, p] * zcB[i, p]
-                zB[i, p] = EB[i, p] * zB[i, p] + h * (
-                    W1B[i, p] * n1 + W2B[i, p] * (n2 + n3) + W3B[i, p] * n4
-                )
+        _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
+        _etd_final(zB1, zaB1, zbB1, zcB1, k1B1, k2B1, k3B1, k4B1, cb1, EB1, W1B1, W2B1, W3B1, h)
         _unmodal(zB, x, idx, Ti, rigid)
-        if not _all_finite(x):
-            for k in range(n):
-                x[k] = x_prev[k]
-            return 1, step
-        for i in range(4):
-            if abs(x[WS0 + 2 * i]) > y_limit:
-                return 2, step + 1
+        st = _after_step(x, x_prev, y_limit)
+        if st != 0:
+            return st, step + (st == 2)
     return 0, n_steps
 
 
