@@ -1048,7 +1048,7 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     displacement beyond y_limit [m] (past the contact table: derailment). The state is left at
     the last finite step.
 
-    ws: the exponential scheme's workspace (``workspace_size()`` floats) carried from call to
+    ws: the exponential scheme's workspace (``WS_SIZE`` floats) carried from call to
     call of one car, so that a run cut into control periods neither rebuilds the linear part
     nor its weights at each call; results do not depend on the cut. ws[0] = 0 (a new
     workspace, ``new_workspace()``) makes the call initialise it: set it so whenever the car's
