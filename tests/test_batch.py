@@ -43,7 +43,20 @@ def _batch_args(kind, track, B):
 
 
 def _copy(args):
-    return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in args.items()}
+    def cp(v):
+        if isinstance(v, np.ndarray):
+            return v.copy()
+        if isinstance(v, tuple):
+            return tuple(w.copy() for w in v)
+        return v
+
+    return {k: cp(v) for k, v in args.items()}
+
+
+def _equal(a, b):
+    if isinstance(a, tuple):
+        return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    return np.array_equal(a, b)
 
 
 def _per_car(args, calls):
@@ -58,7 +71,7 @@ def _per_car(args, calls):
         for _ in range(calls):
             st, done = M.advance_ws(
                 out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["dt"], out["n_steps"],
-                out["y_limits"][c], out["wss"][c],
+                out["y_limits"][c], tuple(w[c] for w in out["wss"]),
             )  # fmt: skip
         out["status"][c], out["steps"][c] = st, done
         M.outputs(out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["wheel_out"][c],
@@ -80,7 +93,7 @@ def test_advance_many_chunks_equal_each_car_alone(kind, track):
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=False):
                 batch.advance_many(lo, hi, *got.values())
         for k in ("X", "status", "steps", "wheel_out", "ws_out", "body_out", "wss"):
-            assert np.array_equal(got[k], ref[k]), (bounds, k)
+            assert _equal(got[k], ref[k]), (bounds, k)
     assert np.array_equal(got["X"][2], base["X"][2])
     assert not got["wheel_out"][2].any()
 

@@ -97,7 +97,7 @@ def test_linear_part_matches_the_stiffest_modes_of_the_linearised_car(kind):
         np.empty((7, L.N_TRACK_COLUMNS)), np.empty(7), np.empty(19), gen,
     )  # fmt: skip
     c = np.zeros(L.N_STATE)
-    cb = np.zeros((4, 4))
+    cb = np.zeros(16)
     T = np.empty((4, 4, 4))
     Ti = np.empty((4, 4, 4))
     M._linear_part(
@@ -107,7 +107,7 @@ def test_linear_part_matches_the_stiffest_modes_of_the_linearised_car(kind):
     )  # fmt: skip
     for i in range(4):
         np.testing.assert_allclose(T[i] @ Ti[i], np.eye(4), atol=1e-9)
-    rates = np.concatenate([c, cb.ravel()])
+    rates = np.concatenate([c, cb])
     lin_ev = np.sort(rates[rates < -600.0])
     # The linear part's fastest rates stand for the car's fastest modes, one for one.
     n = min(len(fast), len(lin_ev))

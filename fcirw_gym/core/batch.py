@@ -53,8 +53,9 @@ def _build(stamp: str):
         N_PARAMS); ctabs (B, n_y, N_COLUMNS) on grids from cy0s step cdys [m]; trks (B, n_s,
         N_TRACK_COLUMNS) from ts0s step tdss [m]; y_limits (B,) [m]; status, steps (B,) int64
         receive advance()'s (status, steps_done); wheel_out, ws_out, body_out the outputs at
-        the final state; wss (B, model.WS_SIZE) each car's integrator workspace, kept between
-        calls (zero a car's row when it is reset). Cars whose status is nonzero on entry are
+        the final state; wss the cars' integrator workspaces (``model.new_workspace(B)``: a
+        tuple of arrays with a leading car axis), kept between calls (``model.reset_workspace(
+        wss, c)`` when car c is reset). Cars whose status is nonzero on entry are
         skipped. Runs without the GIL, so threads can share a batch as long as their [lo, hi)
         ranges do not overlap.
         """
@@ -62,9 +63,11 @@ def _build(stamp: str):
         for c in range(lo, hi):
             if status[c] != 0:
                 continue
+            ws = (wss[0][c], wss[1][c], wss[2][c], wss[3][c], wss[4][c], wss[5][c], wss[6][c],
+                  wss[7][c], wss[8][c], wss[9][c], wss[10][c], wss[11][c], wss[12][c])  # fmt: skip
             st, done = advance_ws(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
-                n_steps, y_limits[c], wss[c],
+                n_steps, y_limits[c], ws,
             )  # fmt: skip
             status[c] = st
             steps[c] = done

@@ -741,24 +741,24 @@ def _sym_eig(S, nb, Q, lam):
 
 @njit(cache=True)
 def _modal(v, idx, T, out):
-    """out[i] = T[i] v[idx[i]]: each wheelset's block slots in its modal coordinates."""
+    """out[4 i + p] = (T[i] v[idx[i]])[p]: each wheelset's block slots in modal coordinates."""
     for i in range(4):
         for p in range(4):
             acc = 0.0
             for k in range(4):
                 acc += T[i, p, k] * v[idx[i, k]]
-            out[i, p] = acc
+            out[4 * i + p] = acc
 
 
 @njit(cache=True)
 def _unmodal(zB, out, idx, Ti, rigid):
-    """out[idx[i]] = Ti[i] zB[i]; a rigid wheelset's right spin slot is then set equal to its
-    left one (the core stores that one spin twice)."""
+    """out[idx[i]] = Ti[i] zB[4 i : 4 i + 4]; a rigid wheelset's right spin slot is then set
+    equal to its left one (the core stores that one spin twice)."""
     for i in range(4):
         for k in range(4):
             acc = 0.0
             for p in range(4):
-                acc += Ti[i, k, p] * zB[i, p]
+                acc += Ti[i, k, p] * zB[4 * i + p]
             out[idx[i, k]] = acc
         if rigid[i]:
             out[SPIN0 + 3 * i + 1] = out[SPIN0 + 3 * i]
@@ -797,15 +797,40 @@ def _invert4(A, Ai, W):
 
 MODE_RIGID, MODE_FREE, MODE_STICK_L, MODE_STICK_R, MODE_STICK_BOTH = 0, 1, 2, 3, 4
 N_MODES = 5
-WS_HEADER = 2  # workspace: [1.0 once initialised, the step h it was built for], then the arrays
-WS_SIZE = (
-    WS_HEADER + 9 + 9 + 3 + 3 + 2 * 80 + 3 * 10 + 32 + 12 + 4 + 2 * 64 + 7 * N_STATE + 5 + 15 * 16
+# The exponential integrator's workspace: a tuple of arrays carried between calls of one car
+# (shapes below; a batch has a leading car axis). WS_HDR holds [1.0 once initialised, the step
+# h it was built for]; zeroing it makes the next call start afresh.
+WS_SHAPES = (
+    (2,),  # WS_HDR
+    (4, 3),  # WS_HELD: each block's (mode, f11 left, f11 right) when last built
+    (4,),  # WS_HELD_LAT: the lateral rates when last set
+    (4, 4, 4),  # WS_T: slots -> modal coordinates, per wheelset
+    (4, 4, 4),  # WS_TI: back
+    (7, N_STATE),  # WS_DIAG: c, E, E2, PH, W1, W2, W3 on the state's slots
+    (7, 16),  # WS_BLOCK: the same for the blocks' modal coordinates (4 i + p)
+    (5, 4, 4),  # WS_A: cluster maps per spin mode (N_MODES)
+    (5, 4, 4),  # WS_AI: their inverses
+    (5, 2),  # WS_INERTIA: cluster inertias
+    (5, 2),  # WS_ON_L: left wheel's creep acts on cluster j
+    (5, 2),  # WS_ON_R
+    (5,),  # WS_NCL: clusters per mode (as floats)
 )
 
 
-def new_workspace(n_cars: int | None = None) -> np.ndarray:
-    """A fresh workspace for ``advance_ws`` (one car), or (n_cars, WS_SIZE) for a batch."""
-    return np.zeros(WS_SIZE if n_cars is None else (n_cars, WS_SIZE))
+def new_workspace(n_cars: int | None = None) -> tuple[np.ndarray, ...]:
+    """A fresh workspace for ``advance_ws`` (one car), or for a batch of n_cars (each array with
+    a leading car axis)."""
+    lead = () if n_cars is None else (int(n_cars),)
+    return tuple(np.zeros(lead + shape) for shape in WS_SHAPES)
+
+
+def reset_workspace(ws: tuple[np.ndarray, ...], car: int | None = None) -> None:
+    """Make the next call with ws (or with car's row of a batch's) start afresh: after a reset
+    of the car's state or a change of its parameters."""
+    if car is None:
+        ws[0][:] = 0.0
+    else:
+        ws[0][car] = 0.0
 
 
 REFRESH_TOL = 0.1  # relative change of a wheel's f11 that rebuilds its block (_linear_part)
@@ -989,10 +1014,10 @@ def _linear_part(
                     T[i, p, k] = A[m, p, k]
                     Ti[i, k, p] = Ai[m, k, p]
         for p in range(4):
-            cb[i, p] = -lam[p] if p < nb else 0.0
+            cb[4 * i + p] = -lam[p] if p < nb else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _after_step(x, x_prev, y_limit):
     """The check after each step: 1 (and x restored to x_prev) for a non-finite state, 2 for a
     wheelset beyond y_limit [m] (derailment; the step counts as done), else 0."""
@@ -1006,7 +1031,7 @@ def _after_step(x, x_prev, y_limit):
     return 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _etd_half(out, z, k, zs, c, E2, PH, h):
     """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
     k - c zs is the explicit part N = f - c z at the stage's state."""
@@ -1014,7 +1039,7 @@ def _etd_half(out, z, k, zs, c, E2, PH, h):
         out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
     for j in range(out.shape[0]):
@@ -1023,7 +1048,7 @@ def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
         out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
     """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
     for j in range(z.shape[0]):
@@ -1032,6 +1057,52 @@ def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
         n3 = k3[j] - c[j] * zb[j]
         n4 = k4[j] - c[j] * zc[j]
         z[j] = E[j] * z[j] + h * (W1[j] * n1 + W2[j] * (n2 + n3) + W3[j] * n4)
+
+
+@njit(cache=True)
+def _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
+    """advance_ws's classic RK4 branch (its own function: smaller functions compile faster)."""
+    n = x.shape[0]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    xa = np.empty(n)
+    xb = np.empty(n)
+    xc = np.empty(n)
+    x_prev = np.empty(n)
+    wo = np.empty((8, 13))
+    so = np.empty((4, 16))
+    bo = np.empty((3, 5))
+    rows = np.empty((7, N_TRACK_COLUMNS))
+    ss = np.empty(7)
+    crow = np.empty(N_COLUMNS)
+    gen = np.empty(GEN_SIZE)
+    nout = n_steps < 0  # a runtime False: see advance_ws
+    h = dt
+    for step in range(n_steps):
+        for k in range(n):
+            x_prev[k] = x[k]
+        rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow,
+            gen)  # fmt: skip
+        for k in range(n):
+            xa[k] = x[k] + 0.5 * h * k1[k]
+        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
+            gen)  # fmt: skip
+        for k in range(n):
+            xb[k] = x[k] + 0.5 * h * k2[k]
+        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
+            gen)  # fmt: skip
+        for k in range(n):
+            xc[k] = x[k] + h * k3[k]
+        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
+            gen)  # fmt: skip
+        for k in range(n):
+            x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+        st = _after_step(x, x_prev, y_limit)
+        if st != 0:
+            return st, step + (st == 2)
+    return 0, n_steps
 
 
 @njit(cache=True)
@@ -1048,11 +1119,10 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     displacement beyond y_limit [m] (past the contact table: derailment). The state is left at
     the last finite step.
 
-    ws: the exponential scheme's workspace (``WS_SIZE`` floats) carried from call to
-    call of one car, so that a run cut into control periods neither rebuilds the linear part
-    nor its weights at each call; results do not depend on the cut. ws[0] = 0 (a new
-    workspace, ``new_workspace()``) makes the call initialise it: set it so whenever the car's
-    parameters or its state are replaced (a reset).
+    ws: the exponential scheme's workspace (``new_workspace()``, arrays of WS_SHAPES) carried
+    from call to call of one car, so that a run cut into control periods neither rebuilds the
+    linear part nor its weights at each call; results do not depend on the cut. After a reset
+    of the car's state or a change of its parameters, ``reset_workspace(ws)``.
     """
     n = x.shape[0]
     k1 = np.empty(n)
@@ -1076,98 +1146,34 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     # rhs once per literal (~3-4 s more on a fresh machine).
     nout = n_steps < 0
     if not etd:
-        for step in range(n_steps):
-            for k in range(n):
-                x_prev[k] = x[k]
-            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow,
-                gen)  # fmt: skip
-            for k in range(n):
-                xa[k] = x[k] + 0.5 * h * k1[k]
-            rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
-                gen)  # fmt: skip
-            for k in range(n):
-                xb[k] = x[k] + 0.5 * h * k2[k]
-            rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
-                gen)  # fmt: skip
-            for k in range(n):
-                xc[k] = x[k] + h * k3[k]
-            rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
-                gen)  # fmt: skip
-            for k in range(n):
-                x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-            st = _after_step(x, x_prev, y_limit)
-            if st != 0:
-                return st, step + (st == 2)
-        return 0, n_steps
+        return _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, h, n_steps, y_limit)
 
     # ---- ETDRK4: diagonal linear part on some slots, 4 x 4 blocks in modal coordinates --------
     # Wheelset i's block slots idx[i] = (yaw rate, left, right, shaft spin) are stepped in their
     # modal coordinates zb = T[i] x[idx[i]] (small arrays, suffix B); the lateral velocities and
     # the bogie yaw rates have a diagonal linear part c in place; every other slot has c = 0,
     # where the formulas reduce to RK4's.
-    fb = ws
-    o = WS_HEADER
-    S = fb[o : o + 9].reshape((3, 3))
-    o += 9
-    Q = fb[o : o + 9].reshape((3, 3))
-    o += 9
-    lam = fb[o : o + 3]
-    o += 3
-    msq = fb[o : o + 3]
-    o += 3
-    A = fb[o : o + 80].reshape((N_MODES, 4, 4))
-    o += 80
-    Ai = fb[o : o + 80].reshape((N_MODES, 4, 4))
-    o += 80
-    inertia = fb[o : o + 10].reshape((N_MODES, 2))
-    o += 10
-    on_l = fb[o : o + 10].reshape((N_MODES, 2))
-    o += 10
-    on_r = fb[o : o + 10].reshape((N_MODES, 2))
-    o += 10
-    W = fb[o : o + 32].reshape((4, 8))
-    o += 32
-    held = fb[o : o + 12].reshape((4, 3))  # the blocks' (mode, f11 left, f11 right) when built
-    o += 12
-    held_lat = fb[o : o + 4]  # the lateral rates when last set (inf forces the first)
-    o += 4
-    T = fb[o : o + 64].reshape((4, 4, 4))
-    o += 64
-    Ti = fb[o : o + 64].reshape((4, 4, 4))
-    o += 64
-    c = fb[o : o + n]
-    E = fb[o + n : o + 2 * n]
-    E2 = fb[o + 2 * n : o + 3 * n]
-    PH = fb[o + 3 * n : o + 4 * n]
-    W1 = fb[o + 4 * n : o + 5 * n]
-    W2 = fb[o + 5 * n : o + 6 * n]
-    W3 = fb[o + 6 * n : o + 7 * n]
-    o += 7 * n
-    n_cl_f = fb[o : o + N_MODES]  # cluster counts per mode, stored as floats
-    o += N_MODES
-    blocks = fb[o : o + 15 * 16].reshape((15, 4, 4))
-    cb, EB, E2B, PHB = blocks[0], blocks[1], blocks[2], blocks[3]
-    W1B, W2B, W3B = blocks[4], blocks[5], blocks[6]
-    zB, zaB, zbB, zcB = blocks[7], blocks[8], blocks[9], blocks[10]
-    k1B, k2B, k3B, k4B = blocks[11], blocks[12], blocks[13], blocks[14]
-    flat = blocks.reshape((15, 16))  # the same blocks as flat vectors, for the stage formulas
-    cb1, EB1, E2B1, PHB1 = flat[0], flat[1], flat[2], flat[3]
-    W1B1, W2B1, W3B1 = flat[4], flat[5], flat[6]
-    zB1, zaB1, zbB1, zcB1 = flat[7], flat[8], flat[9], flat[10]
-    k1B1, k2B1, k3B1, k4B1 = flat[11], flat[12], flat[13], flat[14]
-    ib = np.empty(16 + N_MODES, np.int64)
-    idx = ib[:16].reshape((4, 4))
-    n_cl = ib[16:]
-    bb = np.zeros(12, np.bool_)
-    fresh = bb[0:4]
-    fresh_lat = bb[4:8]
-    rigid = bb[8:12]
+    hdr, held, held_lat, T, Ti, diag, blk, A, Ai, inertia, on_l, on_r, n_cl_f = ws
+    c, E, E2, PH, W1, W2, W3 = diag[0], diag[1], diag[2], diag[3], diag[4], diag[5], diag[6]
+    cb, EB, E2B, PHB, W1B, W2B, W3B = blk[0], blk[1], blk[2], blk[3], blk[4], blk[5], blk[6]
+    tr = np.empty((8, 16))  # the stages in the blocks' modal coordinates
+    zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B = tr[0], tr[1], tr[2], tr[3], tr[4], tr[5], tr[6], tr[7]
+    S = np.empty((3, 3))
+    Q = np.empty((3, 3))
+    lam = np.empty(3)
+    msq = np.empty(3)
+    W = np.empty((4, 8))
+    idx = np.empty((4, 4), np.int64)
+    n_cl = np.empty(N_MODES, np.int64)
+    fresh = np.zeros(4, np.bool_)
+    fresh_lat = np.zeros(4, np.bool_)
+    rigid = np.zeros(4, np.bool_)
     for i in range(4):
         idx[i, 0] = VEL + WS0 + 2 * i + 1
         for k in range(3):
             idx[i, 1 + k] = SPIN0 + 3 * i + k
         rigid[i] = int(P[P_KIND0 + i]) == KIND_RIGID
-    if ws[0] != 1.0 or ws[1] != h:
+    if hdr[0] != 1.0 or hdr[1] != h:
         # New workspace (or a new step): clusters, defaults, the constant bogie part; every
         # block and lateral rate is built at the first step (held = -1, inf).
         _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl_f, W)
@@ -1180,21 +1186,21 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
         W1[:] = 1.0 / 6.0
         W2[:] = 1.0 / 3.0
         W3[:] = 1.0 / 6.0
-        cb[:, :] = 0.0
-        EB[:, :] = 1.0
-        E2B[:, :] = 1.0
-        PHB[:, :] = 1.0
-        W1B[:, :] = 1.0 / 6.0
-        W2B[:, :] = 1.0 / 3.0
-        W3B[:, :] = 1.0 / 6.0
+        cb[:] = 0.0
+        EB[:] = 1.0
+        E2B[:] = 1.0
+        PHB[:] = 1.0
+        W1B[:] = 1.0 / 6.0
+        W2B[:] = 1.0 / 3.0
+        W3B[:] = 1.0 / 6.0
         # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate.
         c_bogie = -2.0 * (P[P_C_YAW] * P[P_D_YAW] ** 2 + P[P_CSX] * P[P_D2] ** 2) / P[P_I_BOG_Z]
         for j in range(2):
             k = VEL + BOGIE0 + 3 * j + 2
             c[k] = c_bogie
             E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c_bogie)
-        ws[0] = 1.0
-        ws[1] = h
+        hdr[0] = 1.0
+        hdr[1] = h
     for m in range(N_MODES):
         n_cl[m] = int(n_cl_f[m])
     for step in range(n_steps):
@@ -1211,34 +1217,39 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
                 E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c[k])
             if fresh[i]:
                 for p in range(4):
-                    if cb[i, p] == 0.0:  # unused or friction-held coordinate: RK4's weights
-                        EB[i, p], E2B[i, p], PHB[i, p] = 1.0, 1.0, 1.0
-                        W1B[i, p], W2B[i, p], W3B[i, p] = 1 / 6, 1 / 3, 1 / 6
-                    else:
-                        EB[i, p], E2B[i, p], PHB[i, p], W1B[i, p], W2B[i, p], W3B[i, p] = (
-                            _etd_weights(h * cb[i, p])
+                    q = 4 * i + p
+                    if cb[q] == 0.0:  # unused or friction-held coordinate: RK4's weights
+                        EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = (
+                            1.0,
+                            1.0,
+                            1.0,
+                            1 / 6,
+                            1 / 3,
+                            1 / 6,
                         )
+                    else:
+                        EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = _etd_weights(h * cb[q])
         _modal(x, idx, T, zB)
         _modal(k1, idx, T, k1B)
         # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
         # overwritten by _unmodal) and on the blocks' modal coordinates alike.
         _etd_half(xa, x, k1, x, c, E2, PH, h)
-        _etd_half(zaB1, zB1, k1B1, zB1, cb1, E2B1, PHB1, h)
+        _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
         _unmodal(zaB, xa, idx, Ti, rigid)
         rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k2, idx, T, k2B)
         _etd_half(xb, x, k2, xa, c, E2, PH, h)
-        _etd_half(zbB1, zB1, k2B1, zaB1, cb1, E2B1, PHB1, h)
+        _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
         _unmodal(zbB, xb, idx, Ti, rigid)
         rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k3, idx, T, k3B)
         _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
-        _etd_third(zcB1, zB1, zaB1, zbB1, k1B1, k3B1, cb1, E2B1, PHB1, h)
+        _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
         _unmodal(zcB, xc, idx, Ti, rigid)
         rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen)
         _modal(k4, idx, T, k4B)
         _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
-        _etd_final(zB1, zaB1, zbB1, zcB1, k1B1, k2B1, k3B1, k4B1, cb1, EB1, W1B1, W2B1, W3B1, h)
+        _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
         _unmodal(zB, x, idx, Ti, rigid)
         st = _after_step(x, x_prev, y_limit)
         if st != 0:
@@ -1246,12 +1257,11 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     return 0, n_steps
 
 
-@njit(cache=True)
 def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
     """``advance_ws`` with a fresh workspace: the same steps as one call of it (a caller that
     cuts a run into many calls should keep one workspace per car and use advance_ws)."""
-    ws = np.zeros(WS_SIZE)
-    return advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
+    return advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
+                      new_workspace())  # fmt: skip
 
 
 @njit(cache=True)

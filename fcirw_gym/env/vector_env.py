@@ -191,7 +191,7 @@ class FCIRWVectorEnv(VectorEnv):
         self._ylim[c] = car.vehicle.y_limit
         self.Ps[c] = car.vehicle.params
         self.X[c] = car.x0
-        self._wss[c] = 0.0  # a new car: its integrator workspace starts afresh
+        M.reset_workspace(self._wss, c)  # a new car: its integrator workspace starts afresh
         self.U[c] = 0.0
         self.U[c, M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = car.x0[L.NORMAL0 : L.NORMAL0 + 4]
         self._batch.set_car(c, car)
