@@ -22,7 +22,7 @@ from pathlib import Path
 
 from numba import njit
 
-from fcirw_gym.core.model import advance_ws, outputs
+from fcirw_gym.core.model import WS_SHAPES, advance_ws, outputs
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 #: Directories whose Python sources the compiled batch kernel depends on (model.advance_ws,
@@ -78,6 +78,10 @@ def _build(stamp: str):
 
     return advance_many
 
+
+# advance_many unpacks a car's workspace element by element (numba cannot build the tuple in a
+# loop): it must list every array of the workspace.
+assert len(WS_SHAPES) == 13, "update the per-car workspace tuple in advance_many"
 
 #: The sources' hash the kernel below is keyed by (taken at import).
 STAMP = source_stamp()

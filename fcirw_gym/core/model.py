@@ -1060,24 +1060,21 @@ def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
 
 
 @njit(cache=True)
+def _step_scratch(n):
+    """The work arrays of one Runge-Kutta step over a state of n slots: the four stage
+    derivatives, three stage states, the step's start, and rhs's output and scratch arrays."""
+    return (
+        np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+        np.empty(n), np.empty(n), np.empty((8, 13)), np.empty((4, 16)), np.empty((3, 5)),
+        np.empty((7, N_TRACK_COLUMNS)), np.empty(7), np.empty(N_COLUMNS), np.empty(GEN_SIZE),
+    )  # fmt: skip
+
+
+@njit(cache=True)
 def _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
     """advance_ws's classic RK4 branch (its own function: smaller functions compile faster)."""
     n = x.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xa = np.empty(n)
-    xb = np.empty(n)
-    xc = np.empty(n)
-    x_prev = np.empty(n)
-    wo = np.empty((8, 13))
-    so = np.empty((4, 16))
-    bo = np.empty((3, 5))
-    rows = np.empty((7, N_TRACK_COLUMNS))
-    ss = np.empty(7)
-    crow = np.empty(N_COLUMNS)
-    gen = np.empty(GEN_SIZE)
+    k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
     nout = n_steps < 0  # a runtime False: see advance_ws
     h = dt
     for step in range(n_steps):
@@ -1124,29 +1121,14 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     linear part nor its weights at each call; results do not depend on the cut. After a reset
     of the car's state or a change of its parameters, ``reset_workspace(ws)``.
     """
+    if int(P[P_SCHEME]) != SCHEME_ETDRK4:
+        return _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
     n = x.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xa = np.empty(n)
-    xb = np.empty(n)
-    xc = np.empty(n)
-    x_prev = np.empty(n)
-    wo = np.empty((8, 13))
-    so = np.empty((4, 16))
-    bo = np.empty((3, 5))
-    rows = np.empty((7, N_TRACK_COLUMNS))
-    ss = np.empty(7)
-    crow = np.empty(N_COLUMNS)
-    gen = np.empty(GEN_SIZE)
-    etd = int(P[P_SCHEME]) == SCHEME_ETDRK4
+    k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
     h = dt
     # rhs's want_outputs (nout) as a runtime value: a literal True / False would make numba compile
     # rhs once per literal (~3-4 s more on a fresh machine).
     nout = n_steps < 0
-    if not etd:
-        return _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, h, n_steps, y_limit)
 
     # ---- ETDRK4: diagonal linear part on some slots, 4 x 4 blocks in modal coordinates --------
     # Wheelset i's block slots idx[i] = (yaw rate, left, right, shaft spin) are stepped in their
@@ -1193,7 +1175,7 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
         W1B[:] = 1.0 / 6.0
         W2B[:] = 1.0 / 3.0
         W3B[:] = 1.0 / 6.0
-        # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate.
+        # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate [1/s].
         c_bogie = -2.0 * (P[P_C_YAW] * P[P_D_YAW] ** 2 + P[P_CSX] * P[P_D2] ** 2) / P[P_I_BOG_Z]
         for j in range(2):
             k = VEL + BOGIE0 + 3 * j + 2
