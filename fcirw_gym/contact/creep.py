@@ -45,7 +45,10 @@ POLACH_KA = 1.0
 POLACH_KS = 1.0
 
 
-@njit(cache=True)
+# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
+# reference counting): otherwise every call does an atomic incref/decref per array argument,
+# ~10 % of a step in perf (docs/performance.md).
+@njit(cache=True, _nrt=False)
 def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     c = math.sqrt(a * b)
     gc2 = shear_modulus * c * c
@@ -55,7 +58,7 @@ def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     return tx, ty, mz
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _shen_hedrick_elkins(
     xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33
 ):
@@ -75,7 +78,7 @@ def _shen_hedrick_elkins(
     return eps * tx, eps * ty, eps * mz
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33):
     mun = mu * normal_load
     if mun <= 0.0:
@@ -118,7 +121,7 @@ def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c2
     return tx, ty, scale * mz_lin
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, nx, ny):
     if mu <= 0.0:
         return 0.0, 0.0, 0.0
@@ -187,7 +190,7 @@ def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c
     return fx * dy, fy * dy, mz * dy
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def creep_force_nb(
     law,
     xi_x,

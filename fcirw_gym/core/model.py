@@ -169,7 +169,10 @@ SCHEME_RK4, SCHEME_ETDRK4 = 0, 1
 MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not for standstill
 
 
-@njit(cache=True, inline="always")
+# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
+# reference counting): otherwise every call does an atomic incref/decref per array argument,
+# ~10 % of a step in perf (docs/performance.md).
+@njit(cache=True, _nrt=False, inline="always")
 def _interp(values, x0, dx, x, col):
     n = values.shape[0]
     f = (x - x0) / dx
@@ -182,7 +185,7 @@ def _interp(values, x0, dx, x, col):
     return values[i, col] * (1.0 - w) + values[i + 1, col] * w
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _track_rows(trk, ts0, tds, s_at, rows):
     """Interpolate the track table at each position in s_at into rows (k, N_TRACK_COLUMNS)."""
     n = trk.shape[0]
@@ -202,7 +205,7 @@ def _track_rows(trk, ts0, tds, s_at, rows):
             rows[k, c] = trk[i, c] * (1.0 - w) + trk[i + 1, c] * w
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _contact_row(ctab, cy0, cdy, y, row):
     """Interpolate the contact table at y into row; returns d(ROLL)/dy of the cell."""
     n = ctab.shape[0]
@@ -222,7 +225,7 @@ def _contact_row(ctab, cy0, cdy, y, row):
     return (ctab[i + 1, ROLL] - ctab[i, ROLL]) / cdy
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _spring_pair(
     yA, rA, pA, vyA, vrA, vpA,
     yB, rB, pB, vyB, vrB, vpB,
@@ -265,7 +268,7 @@ def _spring_pair(
     gen[8] = fy
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False, inline="always")
 def _add_pair_forces(F, gen, iA, iB):
     """Add a spring pair's generalised forces (gen[0:3] on body A, gen[3:6] on body B) to F."""
     for k in range(3):
@@ -273,7 +276,7 @@ def _add_pair_forces(F, gen, iA, iB):
         F[iB + k] += gen[3 + k]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, i_wheel, i_aux, r_d, r_fw, band, tau_s):
     """Karnopp stick-slip friction of the two friction wheels against the two discs.
 
@@ -318,7 +321,7 @@ def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, i_wheel, i_aux, r_d, r_fw,
     return f_l, f_r
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
     wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen,
@@ -648,7 +651,7 @@ def rhs(
             body_out[k, B_YAW_RATE] = x[VEL + base + 2]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _all_finite(v):
     for k in range(v.shape[0]):
         if not math.isfinite(v[k]):
@@ -666,7 +669,7 @@ _F3 = -np.array([-1 / 6, 0.0, 1 / 120, 1 / 360, 1 / 1680, 1 / 10080, 1 / 72576,
                  1 / 604800, 1 / 5702400, 1 / 59875200, 1 / 691891200, 1 / 8717829120])  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False, inline="always")
 def _poly(c, z):
     acc = 0.0
     for k in range(c.shape[0] - 1, -1, -1):
@@ -674,7 +677,7 @@ def _poly(c, z):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _etd_weights(z):
     """exp(z), exp(z/2), phi1(z/2) = (exp(z/2) - 1)/(z/2), and ETDRK4's f1, f2, f3 at z = h c."""
     e2 = math.exp(0.5 * z)
@@ -691,7 +694,7 @@ def _etd_weights(z):
     return e, e2, (e2 - 1.0) / (0.5 * z), f1, f2, f3
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _sym_eig(S, nb, Q, lam):
     """S = Q diag(lam) Q^T for the symmetric leading nb x nb block of S (nb <= 3), by cyclic
     Jacobi rotations (robust for the near-equal and zero eigenvalues these blocks have).
@@ -739,7 +742,7 @@ def _sym_eig(S, nb, Q, lam):
         lam[p] = S[p, p]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _modal(v, idx, T, out):
     """out[4 i + p] = (T[i] v[idx[i]])[p]: each wheelset's block slots in modal coordinates."""
     for i in range(4):
@@ -750,7 +753,7 @@ def _modal(v, idx, T, out):
             out[4 * i + p] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _unmodal(zB, out, idx, Ti, rigid):
     """out[idx[i]] = Ti[i] zB[4 i : 4 i + 4]; a rigid wheelset's right spin slot is then set
     equal to its left one (the core stores that one spin twice)."""
@@ -764,7 +767,7 @@ def _unmodal(zB, out, idx, Ti, rigid):
             out[SPIN0 + 3 * i + 1] = out[SPIN0 + 3 * i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _invert4(A, Ai, W):
     """Ai <- A^-1 for a 4 x 4 A by Gauss-Jordan elimination with partial pivoting (W: 4 x 8)."""
     for r in range(4):
@@ -919,7 +922,7 @@ def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
             Ai[m] = A[m]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _linear_part(
     P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
     held_lat, fresh_lat,
@@ -1017,7 +1020,7 @@ def _linear_part(
             cb[4 * i + p] = -lam[p] if p < nb else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _after_step(x, x_prev, y_limit):
     """The check after each step: 1 (and x restored to x_prev) for a non-finite state, 2 for a
     wheelset beyond y_limit [m] (derailment; the step counts as done), else 0."""
@@ -1031,7 +1034,7 @@ def _after_step(x, x_prev, y_limit):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _etd_half(out, z, k, zs, c, E2, PH, h):
     """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
     k - c zs is the explicit part N = f - c z at the stage's state."""
@@ -1039,7 +1042,7 @@ def _etd_half(out, z, k, zs, c, E2, PH, h):
         out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
     for j in range(out.shape[0]):
@@ -1048,7 +1051,7 @@ def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
         out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
     """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
     for j in range(z.shape[0]):

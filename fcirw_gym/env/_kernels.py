@@ -70,6 +70,9 @@ def block(buf: np.ndarray, m: int, start: int, width: int = 0) -> np.ndarray:
     return buf[start * m : (start + width) * m].reshape(m, width)
 
 
+# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
+# reference counting): otherwise every call does an atomic incref/decref per array argument,
+# ~10 % of a step in perf (docs/performance.md).
 @njit(cache=True, inline="always")
 def _lookup(trk, n, ts0, tds, s, rows, k):
     """track_lookup's interpolation of curvature and cant at s into rows[k]."""
@@ -85,7 +88,7 @@ def _lookup(trk, n, ts0, tds, s, rows, k):
     rows[k, 1] = trk[i, 1] * (1.0 - w) + trk[i + 1, 1] * w
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def observe_row(x, ws, body, cmd, trk, n, ts0, tds, fs, cfg, scales, rows, o):
     """Clean scaled observation of one car into o (float64), as _engine.observe.
 
@@ -313,7 +316,7 @@ def post_step(rows_, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0,
         FL[FL_YQ_TERM * m + j] = yq_term
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def map_action(a, action_map, n_max, out):
     """out[k, i] = (clip(a[k, action_map[i]], -1, 1) + 1) * (0.5 * n_max); False (out untouched
     beyond the checked rows) when a holds a NaN or an infinity."""
