@@ -1,7 +1,8 @@
 """Batched physics for the vector environment: serial, GIL-free chunks of cars.
 
 :func:`advance_many` advances cars ``lo..hi-1`` of a batch and records their outputs: per car
-``model.advance_ws`` with the car's own integrator workspace (kept between calls, as
+``model.advance_etdrk4`` (the exponential scheme: the vehicles' default and the only one the
+environments run) with the car's own integrator workspace (kept between calls, as
 ``sim.runner.Simulation`` keeps its own) and ``model.outputs``. It replaced a numba
 ``parallel=True`` kernel: the caller runs contiguous chunks of the batch in its own threads
 (``fcirw_gym.env.vector_env``), and a serial kernel compiles in a fraction of the time of a
@@ -9,7 +10,7 @@ parfor one (no gufunc, no threading layer) and needs no idle worker threads betw
 (docs/performance.md).
 
 The on-disk numba cache of a function is invalidated only by edits of its own source file, but
-the cached machine code of :func:`advance_many` contains ``model.advance_ws`` and everything it
+the cached machine code of :func:`advance_many` contains ``model.advance_etdrk4`` and everything it
 calls. The kernel is therefore built as a closure over a hash of the sources it is compiled
 from: numba puts the closure's contents into the cache key, so an edit of the core or the
 contact library compiles it afresh instead of loading a stale copy.
@@ -22,10 +23,10 @@ from pathlib import Path
 
 from numba import njit
 
-from fcirw_gym.core.model import WS_SHAPES, advance_ws, outputs
+from fcirw_gym.core.model import WS_SHAPES, advance_etdrk4, outputs
 
 _PACKAGE = Path(__file__).resolve().parent.parent
-#: Directories whose Python sources the compiled batch kernel depends on (model.advance_ws,
+#: Directories whose Python sources the compiled batch kernel depends on (model.advance_etdrk4,
 #: model.outputs, their layout constants, the creep laws and the contact-table columns).
 _SOURCE_DIRS = ("core", "contact")
 
@@ -65,7 +66,7 @@ def _build(stamp: str):
                 continue
             ws = (wss[0][c], wss[1][c], wss[2][c], wss[3][c], wss[4][c], wss[5][c], wss[6][c],
                   wss[7][c], wss[8][c], wss[9][c], wss[10][c], wss[11][c], wss[12][c])  # fmt: skip
-            st, done = advance_ws(
+            st, done = advance_etdrk4(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
                 n_steps, y_limits[c], ws,
             )  # fmt: skip

@@ -919,7 +919,11 @@ def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
         if m < MODE_STICK_L or has_fcirw:  # only an FCIRW uses the sticking modes
             _invert4(A[m], Ai[m], W)
         else:
-            Ai[m] = A[m]
+            # Element by element: an array assignment would pull in numba's shape-mismatch
+            # error formatting (~3 s of compiling unicode helpers on a fresh machine).
+            for r in range(4):
+                for k in range(4):
+                    Ai[m, r, k] = A[m, r, k]
 
 
 @njit(cache=True, _nrt=False)
@@ -1074,8 +1078,10 @@ def _step_scratch(n):
 
 
 @njit(cache=True)
-def _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
-    """advance_ws's classic RK4 branch (its own function: smaller functions compile faster)."""
+def advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
+    """advance_ws's SCHEME_RK4: the classic Runge-Kutta 4 (the reference integrator). A kernel
+    of its own, not a branch of advance_etdrk4: numba re-optimises a kernel's whole call tree
+    in every kernel that calls it, so the environments' kernels do not carry (and compile) it."""
     n = x.shape[0]
     k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
     nout = n_steps < 0  # a runtime False: see advance_ws
@@ -1105,27 +1111,32 @@ def _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
     return 0, n_steps
 
 
-@njit(cache=True)
 def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
-    """Advance x in place by n_steps fixed steps of dt [s].
+    """Advance x in place by n_steps fixed steps of dt [s]; returns (status, steps_done).
 
-    Scheme P[P_SCHEME]: SCHEME_RK4, the classic Runge-Kutta 4; or SCHEME_ETDRK4, Cox and
-    Matthews' exponential RK4 whose linear part, frozen over each step and integrated exactly,
-    is the creep damping of each wheelset (lateral velocity; yaw rate and wheel spins as one
-    block, in its modal coordinates) and the bogie yaw dampers' damping: the stiff real modes,
-    up to ~5000 1/s at low speed, then no longer bound the step. On a linear part of zero it
-    is the same RK4.
-    Returns (status, steps_done): status 0 ok, 1 non-finite state, 2 a wheelset's lateral
-    displacement beyond y_limit [m] (past the contact table: derailment). The state is left at
-    the last finite step.
+    Scheme P[P_SCHEME]: SCHEME_ETDRK4 (``advance_etdrk4``), Cox and Matthews' exponential RK4
+    whose linear part, frozen over each step and integrated exactly, is the creep damping of
+    each wheelset (lateral velocity; yaw rate and wheel spins as one block, in its modal
+    coordinates) and the bogie yaw dampers' damping: the stiff real modes, up to ~5000 1/s at
+    low speed, then no longer bound the step. SCHEME_RK4 (``advance_rk4``): the classic
+    Runge-Kutta 4, which does not use ws.
+    Status 0 ok, 1 non-finite state, 2 a wheelset's lateral displacement beyond y_limit [m]
+    (past the contact table: derailment). The state is left at the last finite step.
 
     ws: the exponential scheme's workspace (``new_workspace()``, arrays of WS_SHAPES) carried
     from call to call of one car, so that a run cut into control periods neither rebuilds the
     linear part nor its weights at each call; results do not depend on the cut. After a reset
     of the car's state or a change of its parameters, ``reset_workspace(ws)``.
     """
-    if int(P[P_SCHEME]) != SCHEME_ETDRK4:
-        return _advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
+    if int(P[P_SCHEME]) == SCHEME_ETDRK4:
+        return advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
+    return advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
+
+
+@njit(cache=True)
+def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
+    """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments'
+    batch calls). On a linear part of zero it is the same RK4."""
     n = x.shape[0]
     k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
     h = dt

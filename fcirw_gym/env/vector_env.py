@@ -190,6 +190,8 @@ class FCIRWVectorEnv(VectorEnv):
         self._ts0[c], self._tds[c] = car.track.s0, car.track.ds
         self._ylim[c] = car.vehicle.y_limit
         self.Ps[c] = car.vehicle.params
+        # The batch kernel runs the exponential scheme only (core.batch).
+        assert int(self.Ps[c, M.P_SCHEME]) == M.SCHEME_ETDRK4, "vector env needs SCHEME_ETDRK4"
         self.X[c] = car.x0
         M.reset_workspace(self._wss, c)  # a new car: its integrator workspace starts afresh
         self.U[c] = 0.0
