@@ -609,6 +609,18 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
 
     Wrong shape or NaN/inf raise ValueError; values outside [-1, 1] are clipped.
     """
+    out = np.empty((1 if batch is None else max(batch, 0), 4))
+    if (
+        batch is None
+        and type(action) is np.ndarray
+        and action.shape == (r.n_actions,)
+        and action.dtype.kind == "f"
+    ):
+        # The common case of a single environment (what its action space samples): no copies.
+        a2 = action.astype(np.float64, copy=False).reshape(1, r.n_actions)
+        if not K.map_action(np.ascontiguousarray(a2), r.action_map, float(n_max), out):
+            raise ValueError(f"action contains NaN or infinity: {action.tolist()}")
+        return out[0]
     try:
         a = np.asarray(action)
     except (TypeError, ValueError):
@@ -623,7 +635,8 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
         else:
             raise ValueError(f"action has shape {a.shape}; expected {shape} ({r.s.action_mode})")
     a2 = a.reshape(1, r.n_actions) if batch is None else a
-    out = np.empty((a2.shape[0], 4))
+    if out.shape[0] != a2.shape[0]:
+        out = np.empty((a2.shape[0], 4))
     # The compiled form of: clip(a, -1, 1)[..., action_map] + 1.0) * (0.5 * n_max).
     if not K.map_action(np.ascontiguousarray(a2), r.action_map, float(n_max), out):
         raise ValueError(f"action contains NaN or infinity: {a.tolist()}")
@@ -758,9 +771,12 @@ class Batch:
             self.scales, self.noise_draws(idx, rngs), self.noise, obs, F, FL,
         )  # fmt: skip
         m = len(idx)
-        yqt = K.block(FL, m, K.FL_YQ_TERM)
-        if not yqt.any():
+        if m == 1:  # the single environment: a flag, not a reduction
+            if not FL[K.FL_YQ_TERM]:
+                return {}
+        elif not K.block(FL, m, K.FL_YQ_TERM).any():
             return {}
+        yqt = K.block(FL, m, K.FL_YQ_TERM)
         s = self.r.s
         msgs = {}
         for j in np.nonzero(yqt)[0]:
@@ -863,7 +879,9 @@ def info_arrays(F: np.ndarray, FL: np.ndarray, names: np.ndarray, fail: np.ndarr
 
 
 def info_row_fast(F: np.ndarray, FL: np.ndarray, name: str, failure: str) -> dict[str, Any]:
-    """info_row(info_arrays(F, FL, ...), 0) for one car (m = 1: the flat buffers are its row)."""
+    """info_row(info_arrays(F, FL, ...), 0) for one car (m = 1: the flat buffers are its row).
+    The arrays are views of F and FL, which the caller allocates afresh every step, so no two
+    steps or keys share memory and no copy is needed."""
     v = F.tolist()
     f = F
     return {
@@ -872,17 +890,17 @@ def info_row_fast(F: np.ndarray, FL: np.ndarray, name: str, failure: str) -> dic
         "speed": v[K.F_SPEED],
         "wear_power": v[K.F_WEAR_POWER],
         "friction_power": v[K.F_FRICTION_POWER],
-        "y_rel": f[K.F_Y_REL : K.F_Y_REL + 4].copy(),
-        "angle_of_attack": f[K.F_ATTACK : K.F_ATTACK + 4].copy(),
-        "yq": f[K.F_YQ : K.F_YQ + 8].copy(),
+        "y_rel": f[K.F_Y_REL : K.F_Y_REL + 4],
+        "angle_of_attack": f[K.F_ATTACK : K.F_ATTACK + 4],
+        "yq": f[K.F_YQ : K.F_YQ + 8],
         "yq_max": v[K.F_YQ_MAX],
         "yq_exceed_time": v[K.F_YQ_EXCEED_TIME],
-        "lateral_force": f[K.F_LATERAL_FORCE : K.F_LATERAL_FORCE + 8].copy(),
-        "wheelset_lateral_force": f[K.F_WS_LATERAL_FORCE : K.F_WS_LATERAL_FORCE + 4].copy(),
-        "flange_contact": FL[K.FL_FLANGE : K.FL_FLANGE + 4].copy(),
-        "normal_force": f[K.F_NORMAL_FORCE : K.F_NORMAL_FORCE + 4].copy(),
-        "normal_force_cmd": f[K.F_CMD : K.F_CMD + 4].copy(),
-        "curvature": f[K.F_CURVATURE : K.F_CURVATURE + 4].copy(),
+        "lateral_force": f[K.F_LATERAL_FORCE : K.F_LATERAL_FORCE + 8],
+        "wheelset_lateral_force": f[K.F_WS_LATERAL_FORCE : K.F_WS_LATERAL_FORCE + 4],
+        "flange_contact": FL[K.FL_FLANGE : K.FL_FLANGE + 4],
+        "normal_force": f[K.F_NORMAL_FORCE : K.F_NORMAL_FORCE + 4],
+        "normal_force_cmd": f[K.F_CMD : K.F_CMD + 4],
+        "curvature": f[K.F_CURVATURE : K.F_CURVATURE + 4],
         "reward_terms": {
             "wear": v[K.F_TERM_WEAR],
             "lateral": v[K.F_TERM_LATERAL],
