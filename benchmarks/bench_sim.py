@@ -387,6 +387,62 @@ def step_accuracy(
     return rows
 
 
+def stick_band_sensitivity(
+    speeds=(60.0 / 3.6, 200.0 / 3.6),
+    bands=(0.625e-3, 1.25e-3, 2.5e-3, 5e-3, 10e-3, 20e-3),
+    dt: float = 1e-3,
+) -> list[dict[str, Any]]:
+    """How the friction pair's Karnopp stick band (an assumed model parameter, 5 mm/s by
+    default) moves the passive FCIRW's results, on step_accuracy's run (S1002, Polach, 5 s or
+    500 m of irregular straight track). Per speed and band: ``model_pct``, the max |y_rel|
+    difference of classic RK4 at 0.1 ms (0.05 ms below 2.5 mm/s) against the default band's,
+    and ``step_pct``, that of ETDRK4 at dt against RK4 with the same band; both in % of the
+    default band's peak |y_rel| (docs/model.md, docs/performance.md; about a minute:
+    ``python -c "from benchmarks.bench_sim import stick_band_sensitivity as s; import json;
+    print(json.dumps(s(), indent=1))"``)."""
+    from fcirw_gym.params import VehicleParams
+    from fcirw_gym.sim.runner import simulate
+    from fcirw_gym.sim.track import Irregularity, Straight, build_track
+    from fcirw_gym.sim.vehicle import ContactSettings, Vehicle, VehicleConfig
+
+    irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
+    trk = build_track([Straight(600.0)], irregularity=irr)
+    default = VehicleParams().stick_band
+
+    def vehicle(band: float) -> Vehicle:
+        return Vehicle(
+            VehicleConfig(
+                wheelset_kind="fcirw",
+                vehicle=VehicleParams(stick_band=band),
+                contact=ContactSettings(profile="s1002", creep_law="polach"),
+            )
+        )
+
+    rows = []
+    for v in _progress(list(speeds), "stick band"):
+        dur = min(5.0, 500.0 / v)
+
+        def y_rel(band: float, step: float, integrator: str, v=v, dur=dur) -> np.ndarray:
+            r = simulate(vehicle(band), trk, v, dur, dt=step, integrator=integrator)
+            return r.wheelset_series("y_rel")
+
+        base = y_rel(default, 1e-4, "rk4")
+        peak = float(np.max(np.abs(base)))
+        for band in bands:
+            ref = y_rel(band, 5e-5 if band < 2.5e-3 else 1e-4, "rk4")
+            run = y_rel(band, dt, "etdrk4")
+            n = min(len(ref), len(run), len(base))
+            rows.append(
+                dict(
+                    speed=v,
+                    band_mm_s=band * 1e3,
+                    model_pct=100.0 * float(np.max(np.abs(ref[:n] - base[:n]))) / peak,
+                    step_pct=100.0 * float(np.max(np.abs(run[:n] - ref[:n]))) / peak,
+                )
+            )
+    return rows
+
+
 def _progress(items, desc: str):
     """tqdm progress bar when installed, else the plain list."""
     try:

@@ -160,6 +160,35 @@ def test_bad_actions() -> None:
     assert oa[4]["normal_force_cmd"].tolist() == [20000.0, 0.0, 20000.0, 0.0]
 
 
+def test_action_forms_agree_and_infos_do_not_share_memory() -> None:
+    """The float-array fast path of the action map gives what every other accepted form gives;
+    the info arrays are views of buffers made afresh every step, so no two steps share memory."""
+    forms = (
+        lambda a: a.astype(np.float32),  # what the action space samples (fast path)
+        lambda a: a.astype(np.float64),
+        lambda a: a.tolist(),
+    )
+    acts = np.random.default_rng(5).uniform(-1.2, 1.2, (6, 4)).astype(np.float32)
+    runs = []
+    for form in forms:
+        env = FCIRWEnv(**SHORT)
+        env.reset(seed=2)
+        runs.append([env.step(form(a)) for a in acts])
+    for run in runs[1:]:
+        for (o0, r0, *_, i0), (o1, r1, *_, i1) in zip(runs[0], run, strict=True):
+            assert np.array_equal(o0, o1) and r0 == r1
+            assert np.array_equal(i0["normal_force_cmd"], i1["normal_force_cmd"])
+    steps = runs[0]
+    for (_, *_, i0), (o1, *_, i1) in zip(steps[:-1], steps[1:], strict=True):
+        for key in ("y_rel", "yq", "normal_force_cmd", "flange_contact"):
+            assert not np.shares_memory(i0[key], i1[key])
+            assert not np.shares_memory(i0[key], o1)
+    env = FCIRWEnv(**SHORT)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([0.0, np.nan, 0.0, 0.0], dtype=np.float32))
+
+
 def test_bad_settings_list_valid_choices() -> None:
     with pytest.raises(ValueError, match="paper_curving"):
         FCIRWEnv(scenario="no_such_line")

@@ -157,3 +157,22 @@ def test_irw_at_low_speed_no_longer_limits_the_step(irregular_track):
     run = simulate(veh, irregular_track, v, 5.0, dt=2e-3)
     yr, y = ref.wheelset_series("y_rel"), run.wheelset_series("y_rel")
     assert np.max(np.abs(y - yr)) <= 0.01 * np.max(np.abs(yr))
+
+
+def test_advance_ws_dispatches_on_the_scheme(irregular_track):
+    """advance_ws runs advance_etdrk4 or advance_rk4 as P[P_SCHEME] says, and Simulation,
+    which picks its kernel once, gives the same numbers."""
+    from fcirw_gym.sim.runner import Simulation
+
+    veh = _vehicle("fcirw")
+    for integrator, kernel in (("etdrk4", M.advance_etdrk4), ("rk4", M.advance_rk4)):
+        sim = Simulation(veh, irregular_track, 30.0, dt=1e-3, integrator=integrator)
+        tab = veh.table
+        args = (sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk,
+                irregular_track.s0, irregular_track.ds, 1e-3, 200, veh.y_limit)  # fmt: skip
+        x_ws, x_k = sim.x.copy(), sim.x.copy()
+        assert M.advance_ws(x_ws, *args, M.new_workspace()) == (0, 200)
+        extra = (M.new_workspace(),) if integrator == "etdrk4" else ()
+        assert kernel(x_k, *args, *extra) == (0, 200)
+        assert sim.advance(200) == (0, 200)
+        assert np.array_equal(x_ws, x_k) and np.array_equal(sim.x, x_k)
