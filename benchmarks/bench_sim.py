@@ -387,59 +387,76 @@ def step_accuracy(
     return rows
 
 
-def stick_band_sensitivity(
+def friction_pair_sensitivity(
+    parameter: str = "stick_band",
+    values=(0.625e-3, 1.25e-3, 2.5e-3, 5e-3, 10e-3, 20e-3),
     speeds=(60.0 / 3.6, 200.0 / 3.6),
-    bands=(0.625e-3, 1.25e-3, 2.5e-3, 5e-3, 10e-3, 20e-3),
-    dt: float = 1e-3,
+    dts=(1e-3, 2e-3),
 ) -> list[dict[str, Any]]:
-    """How the friction pair's Karnopp stick band (an assumed model parameter, 5 mm/s by
-    default) moves the passive FCIRW's results, on step_accuracy's run (S1002, Polach, 5 s or
-    500 m of irregular straight track). Per speed and band: ``model_pct``, the max |y_rel|
-    difference of classic RK4 at 0.1 ms (0.05 ms below 2.5 mm/s) against the default band's,
-    and ``step_pct``, that of ETDRK4 at dt against RK4 with the same band; both in % of the
-    default band's peak |y_rel| (docs/model.md, docs/performance.md; about a minute:
-    ``python -c "from benchmarks.bench_sim import stick_band_sensitivity as s; import json;
-    print(json.dumps(s(), indent=1))"``)."""
+    """How an assumed parameter of the friction pair's Karnopp model (``stick_band`` [m/s] or
+    ``stick_relaxation_time`` [s]) moves the passive FCIRW's results, on step_accuracy's run
+    (S1002, Polach, 5 s or 500 m of irregular straight track). Per speed and value:
+    ``model_pct``, the max |y_rel| difference of classic RK4 (0.1 ms; 0.05 ms for a band below
+    2.5 mm/s or a relaxation time below 0.5 ms, 0.025 ms below 0.2 ms) against the default
+    value's, and ``step_pct`` per dt, that of ETDRK4 at dt against RK4 with the same value;
+    in % of the default's peak |y_rel| (docs/model.md; a minute or two:
+    ``python -c "from benchmarks.bench_sim import friction_pair_sensitivity as s; import json;
+    print(json.dumps(s('stick_relaxation_time', (1e-2, 1e-3, 5e-4, 2e-4, 1e-4)), indent=1))"``).
+    """
     from fcirw_gym.params import VehicleParams
     from fcirw_gym.sim.runner import simulate
     from fcirw_gym.sim.track import Irregularity, Straight, build_track
     from fcirw_gym.sim.vehicle import ContactSettings, Vehicle, VehicleConfig
 
+    if parameter not in ("stick_band", "stick_relaxation_time"):
+        raise ValueError(
+            f"parameter = {parameter!r} is not allowed: stick_band or stick_relaxation_time"
+        )
     irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
     trk = build_track([Straight(600.0)], irregularity=irr)
-    default = VehicleParams().stick_band
+    default = getattr(VehicleParams(), parameter)
 
-    def vehicle(band: float) -> Vehicle:
+    def vehicle(value: float) -> Vehicle:
         return Vehicle(
             VehicleConfig(
                 wheelset_kind="fcirw",
-                vehicle=VehicleParams(stick_band=band),
+                vehicle=VehicleParams(**{parameter: value}),
                 contact=ContactSettings(profile="s1002", creep_law="polach"),
             )
         )
 
+    def ref_dt(value: float) -> float:
+        small = 2.5e-3 if parameter == "stick_band" else 5e-4
+        if value >= small:
+            return 1e-4
+        return 5e-5 if parameter == "stick_band" or value >= 2e-4 else 2.5e-5
+
     rows = []
-    for v in _progress(list(speeds), "stick band"):
+    for v in _progress(list(speeds), parameter):
         dur = min(5.0, 500.0 / v)
 
-        def y_rel(band: float, step: float, integrator: str, v=v, dur=dur) -> np.ndarray:
-            r = simulate(vehicle(band), trk, v, dur, dt=step, integrator=integrator)
+        def y_rel(value: float, step: float, integrator: str, v=v, dur=dur) -> np.ndarray:
+            r = simulate(vehicle(value), trk, v, dur, dt=step, integrator=integrator)
             return r.wheelset_series("y_rel")
 
-        base = y_rel(default, 1e-4, "rk4")
+        base = y_rel(default, ref_dt(default), "rk4")
         peak = float(np.max(np.abs(base)))
-        for band in bands:
-            ref = y_rel(band, 5e-5 if band < 2.5e-3 else 1e-4, "rk4")
-            run = y_rel(band, dt, "etdrk4")
-            n = min(len(ref), len(run), len(base))
-            rows.append(
-                dict(
-                    speed=v,
-                    band_mm_s=band * 1e3,
-                    model_pct=100.0 * float(np.max(np.abs(ref[:n] - base[:n]))) / peak,
-                    step_pct=100.0 * float(np.max(np.abs(run[:n] - ref[:n]))) / peak,
-                )
+        for value in values:
+            ref = y_rel(value, ref_dt(value), "rk4")
+            n = min(len(ref), len(base))
+            row: dict[str, Any] = dict(
+                speed=v,
+                parameter=parameter,
+                value=value,
+                model_pct=100.0 * float(np.max(np.abs(ref[:n] - base[:n]))) / peak,
             )
+            for dt in dts:
+                run = y_rel(value, dt, "etdrk4")
+                m = min(len(ref), len(run))
+                row[f"step_pct_{dt * 1e3:.3g}ms"] = (
+                    100.0 * float(np.max(np.abs(run[:m] - ref[:m]))) / peak
+                )
+            rows.append(row)
     return rows
 
 

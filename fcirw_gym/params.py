@@ -119,7 +119,10 @@ class VehicleParams:
         "assumed: Karnopp stick band of slip speed; wider than one step's slip change",
     )
     stick_relaxation_time: float = _p(
-        0.01, "s", "assumed: drift correction time of the slip speed while sticking"
+        5e-4,
+        "s",
+        "assumed: relaxation time of a sticking pair's slip speed (Coulomb's stick as it tends "
+        "to 0; results within 0.1 % of 0.2 ms, docs/model.md)",
     )
 
     def __post_init__(self) -> None:

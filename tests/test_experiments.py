@@ -151,10 +151,10 @@ def test_quick_quasi_static_tx_ratio(quick):
     assert ratio >= 10.0
 
 
-@pytest.mark.xfail(reason="raw peaks rigid/FCIRW 19.8/6.8 kN (2.9x, S1002 quick run): the FCIRW "
+@pytest.mark.xfail(reason="raw peaks rigid/FCIRW 19.8/6.5 kN (3.0x, S1002 quick run): the FCIRW "
                    "peak is a 10-20 ms spike when wheelset 1's contact jumps to the flange root "
                    "(rolling radius +7 mm, the slipping friction pair lets the wheel's spin lag); "
-                   "the quasi-static ratio (36x) passes above", strict=False)  # fmt: skip
+                   "the quasi-static ratio (37x) passes above", strict=False)  # fmt: skip
 def test_quick_tx_ratio(quick):
     r = quick["reset"]
     ratio = r["rigid"]["max_longitudinal_creep_force_kN"] / r["fcirw"][
@@ -162,11 +162,11 @@ def test_quick_tx_ratio(quick):
     assert ratio >= 10.0
 
 
-@pytest.mark.xfail(reason="quick run (S1002): rigid 321 km/h, FCIRW 415 km/h, ratio 1.29 < 1.4. "
-                   "The FCIRW's friction pair sticks and slips in a small limit cycle whose "
-                   "amplitude grows with N0, so the 0.15 mm criterion trades against reset: "
-                   "N0 <= 400 N reaches >= 1.6x on the cone but then the FCIRW does not return "
-                   "to the centre (docs/paper.md, N0 sweep)", strict=False)  # fmt: skip
+# The quick run (S1002): rigid 321 km/h; the FCIRW stays below 0.15 mm up to the highest speed
+# tried (500 km/h). With the earlier 10 ms stick relaxation (a soft stick) the friction pair
+# slipped in a small limit cycle that crossed the criterion at 415 km/h (ratio 1.29, then an
+# expected failure). With Coulomb's stick (stick_relaxation_time 0.5 ms, docs/model.md) the quick
+# run finds none up to 500 km/h; the full run's finer search finds 490 km/h (docs/paper.md).
 def test_quick_critical_speed_ratio(quick):
     cr = quick["critical_speed_kmh"]
     vf = cr["fcirw"] if cr["fcirw"] is not None else quick["critical_speed_highest_tried_kmh"][

@@ -938,7 +938,8 @@ def _linear_part(
     (f11; see _spin_clusters) as one symmetric block in mass-scaled coordinates, diagonalised:
     an IRW's wheels follow the yaw, so no diagonal would do. Per wheelset i: T[i] maps the slots
     (yaw rate, left, right, shaft spin) to modal coordinates, Ti[i] back; c receives the modal
-    diagonal [1/s] at VEL + WS0 + 2 i (lateral) and at the four slots (yaw rate, spins).
+    diagonal [1/s] at VEL + WS0 + 2 i (lateral) and at the four slots (yaw rate, spins); a
+    sticking friction pair's in-cluster slip gets its relaxation rate -1 / tau_s.
 
     A block is rebuilt (fresh[i] = True) only when its spin mode changed or a wheel's f11 moved
     by more than REFRESH_TOL since the last build (held[i] = mode, f11 left, f11 right; mode -1
@@ -1020,8 +1021,12 @@ def _linear_part(
                 for k in range(4):
                     T[i, p, k] = A[m, p, k]
                     Ti[i, k, p] = Ai[m, k, p]
+        # A sticking pair's slip inside its cluster relaxes as d(slip)/dt = -slip / tau_s
+        # exactly (that is how _friction_pair sets the holding force): its rate goes into the
+        # linear part too, so a short tau_s (a stick close to Coulomb's) costs no step.
+        c_slip = -1.0 / P[P_STICK_TAU] if m >= MODE_STICK_L else 0.0
         for p in range(4):
-            cb[4 * i + p] = -lam[p] if p < nb else 0.0
+            cb[4 * i + p] = -lam[p] if p < nb else c_slip
 
 
 @njit(cache=True, _nrt=False)
