@@ -1,0 +1,93 @@
+"""Side-by-side timing of the core at two git revisions, in one process (docs/performance.md).
+
+``python benchmarks/bench_ab.py REV_A REV_B [--kind fcirw] [--law polach] [--dt 2e-3]``
+copies ``core/model.py`` and ``contact/creep.py`` of each revision into a temporary folder as
+two separate modules (the rest of the package is the working tree's), builds one car on the
+benchmark's track, and times one simulated second of each revision's exponential kernel in
+interleaved rounds, so that a change of the machine's speed hits both alike. It prints the
+medians and minima per step, their ratio B/A, and whether both end in the same state (bit for
+bit). Revisions whose kernels take different arguments cannot be compared this way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _module(rev: str, tag: str, folder: Path):
+    """The revision's model.py (importing its own creep.py) as module model_<tag>."""
+
+    def show(path: str) -> str:
+        return subprocess.run(
+            ["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout
+
+    creep = show("fcirw_gym/contact/creep.py")
+    model = show("fcirw_gym/core/model.py").replace(
+        "from fcirw_gym.contact.creep import creep_force_nb",
+        f"from creep_{tag} import creep_force_nb",
+    )
+    (folder / f"creep_{tag}.py").write_text(creep)
+    (folder / f"model_{tag}.py").write_text(model)
+    return importlib.import_module(f"model_{tag}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rev_a")
+    ap.add_argument("rev_b")
+    ap.add_argument("--kind", default="fcirw", choices=("rigid", "irw", "fcirw"))
+    ap.add_argument("--law", default="polach")
+    ap.add_argument("--dt", type=float, default=2e-3)
+    ap.add_argument("--rounds", type=int, default=15)
+    args = ap.parse_args()
+    sys.path.insert(0, str(REPO))
+    from benchmarks.bench_sim import SIM_SPEED, _track, _vehicle
+    from fcirw_gym.sim.runner import Simulation
+
+    with tempfile.TemporaryDirectory(prefix="fcirw_ab_") as tmp:
+        sys.path.insert(0, tmp)
+        revs = (("a", args.rev_a), ("b", args.rev_b))
+        mods = {tag: _module(rev, tag, Path(tmp)) for tag, rev in revs}
+        veh = _vehicle("s1002", args.law, args.kind)
+        trk = _track()
+        sim = Simulation(veh, trk, SIM_SPEED, dt=args.dt)
+        tab = veh.table
+        n = int(round(1.0 / args.dt))
+
+        def run(M) -> tuple[float, np.ndarray]:
+            kernel = getattr(M, "advance_etdrk4", None) or M.advance_ws
+            x = sim.x.copy()
+            ws = M.new_workspace()
+            t = time.perf_counter()
+            kernel(x, sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, trk.s0,
+                   trk.ds, args.dt, n, veh.y_limit, ws)  # fmt: skip
+            return time.perf_counter() - t, x
+
+        for M in mods.values():  # compile
+            run(M)
+        times: dict[str, list[float]] = {"a": [], "b": []}
+        for _ in range(args.rounds):
+            for tag, M in mods.items():
+                times[tag].append(run(M)[0] / n * 1e6)
+        same = np.array_equal(run(mods["a"])[1], run(mods["b"])[1])
+    a, b = np.array(times["a"]), np.array(times["b"])
+    print(f"{args.kind}, {args.law}, dt {args.dt * 1e3:g} ms, {args.rounds} interleaved rounds:")
+    print(f"  A {args.rev_a}: median {np.median(a):.2f} us/step (min {a.min():.2f})")
+    print(f"  B {args.rev_b}: median {np.median(b):.2f} us/step (min {b.min():.2f})")
+    print(f"  B/A: median {np.median(b) / np.median(a):.3f}, min {b.min() / a.min():.3f}; "
+          f"same final state: {same}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
