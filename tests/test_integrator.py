@@ -176,3 +176,17 @@ def test_advance_ws_dispatches_on_the_scheme(irregular_track):
         assert kernel(x_k, *args, *extra) == (0, 200)
         assert sim.advance(200) == (0, 200)
         assert np.array_equal(x_ws, x_k) and np.array_equal(sim.x, x_k)
+
+
+@pytest.mark.parametrize("speed_kmh", [60.0, 250.0])
+def test_fcirw_stick_in_the_linear_part_allows_2_ms(irregular_track, speed_kmh):
+    """A sticking friction pair's slip decay (-1 / tau_s) is integrated exactly: the passive
+    FCIRW at 2 ms stays within 1 % of RK4 at 0.1 ms (with the soft 10 ms stick integrated
+    explicitly it was 2.9 % at 60 km/h, docs/performance.md)."""
+    veh = _vehicle("fcirw")
+    v = speed_kmh / 3.6
+    dur = min(5.0, 500.0 / v)
+    ref = simulate(veh, irregular_track, v, dur, dt=1e-4, integrator="rk4")
+    run = simulate(veh, irregular_track, v, dur, dt=2e-3)
+    yr, y = ref.wheelset_series("y_rel"), run.wheelset_series("y_rel")
+    assert np.max(np.abs(y - yr)) <= 0.01 * np.max(np.abs(yr))
