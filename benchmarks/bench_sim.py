@@ -41,6 +41,14 @@ def _track():
     return build_track([Straight(1000.0)], irregularity=irr)
 
 
+def _accuracy_track():
+    """The accuracy studies' run: 600 m straight, low-level German irregularity on 10-550 m."""
+    from fcirw_gym.sim.track import Irregularity, Straight, build_track
+
+    irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
+    return build_track([Straight(600.0)], irregularity=irr)
+
+
 def _vehicle(profile: str, law: str, kind: str):
     from fcirw_gym.sim.vehicle import ContactSettings, Vehicle, VehicleConfig
 
@@ -362,10 +370,8 @@ def step_accuracy(
     minutes; not run by default: ``python -c "from benchmarks.bench_sim import step_accuracy as
     s; import json; print(json.dumps(s()))"``)."""
     from fcirw_gym.sim.runner import simulate
-    from fcirw_gym.sim.track import Irregularity, Straight, build_track
 
-    irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
-    trk = build_track([Straight(600.0)], irregularity=irr)
+    trk = _accuracy_track()
     rows = []
     cases = [(v, kind) for v in speeds for kind in KINDS]
     for v, kind in _progress(cases, "step accuracy"):
@@ -405,15 +411,13 @@ def friction_pair_sensitivity(
     """
     from fcirw_gym.params import VehicleParams
     from fcirw_gym.sim.runner import simulate
-    from fcirw_gym.sim.track import Irregularity, Straight, build_track
     from fcirw_gym.sim.vehicle import ContactSettings, Vehicle, VehicleConfig
 
     if parameter not in ("stick_band", "stick_relaxation_time"):
         raise ValueError(
             f"parameter = {parameter!r} is not allowed: stick_band or stick_relaxation_time"
         )
-    irr = Irregularity("german_high_speed_low", seed=1, start_m=10.0, end_m=550.0)
-    trk = build_track([Straight(600.0)], irregularity=irr)
+    trk = _accuracy_track()
     default = getattr(VehicleParams(), parameter)
 
     def vehicle(value: float) -> Vehicle:

@@ -695,6 +695,17 @@ def _etd_weights(z):
 
 
 @njit(cache=True, _nrt=False)
+def _no_linear_part(tab):
+    """Set a weight table (rows c, E, E2, PH, W1, W2, W3 over its slots) to a linear part of
+    zero: _etd_weights(0), i.e. classic RK4's weights."""
+    w = _etd_weights(0.0)
+    for j in range(tab.shape[1]):
+        tab[0, j] = 0.0
+        for r in range(6):
+            tab[1 + r, j] = w[r]
+
+
+@njit(cache=True, _nrt=False)
 def _sym_eig(S, nb, Q, lam):
     """S = Q diag(lam) Q^T for the symmetric leading nb x nb block of S (nb <= 3), by cyclic
     Jacobi rotations (robust for the near-equal and zero eigenvalues these blocks have).
@@ -1180,20 +1191,8 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl_f, W)
         held[:, :] = -1.0
         held_lat[:] = np.inf
-        c[:] = 0.0
-        E[:] = 1.0
-        E2[:] = 1.0
-        PH[:] = 1.0
-        W1[:] = 1.0 / 6.0
-        W2[:] = 1.0 / 3.0
-        W3[:] = 1.0 / 6.0
-        cb[:] = 0.0
-        EB[:] = 1.0
-        E2B[:] = 1.0
-        PHB[:] = 1.0
-        W1B[:] = 1.0 / 6.0
-        W2B[:] = 1.0 / 3.0
-        W3B[:] = 1.0 / 6.0
+        _no_linear_part(diag)
+        _no_linear_part(blk)
         # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate [1/s].
         c_bogie = -2.0 * (P[P_C_YAW] * P[P_D_YAW] ** 2 + P[P_CSX] * P[P_D2] ** 2) / P[P_I_BOG_Z]
         for j in range(2):
@@ -1218,18 +1217,8 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
                 E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c[k])
             if fresh[i]:
                 for p in range(4):
-                    q = 4 * i + p
-                    if cb[q] == 0.0:  # unused or friction-held coordinate: RK4's weights
-                        EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = (
-                            1.0,
-                            1.0,
-                            1.0,
-                            1 / 6,
-                            1 / 3,
-                            1 / 6,
-                        )
-                    else:
-                        EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = _etd_weights(h * cb[q])
+                    q = 4 * i + p  # cb[q] = 0 (an unused coordinate) gives RK4's weights
+                    EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = _etd_weights(h * cb[q])
         _modal(x, idx, T, zB)
         _modal(k1, idx, T, k1B)
         # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are

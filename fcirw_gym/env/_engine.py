@@ -609,7 +609,6 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
 
     Wrong shape or NaN/inf raise ValueError; values outside [-1, 1] are clipped.
     """
-    out = np.empty((1 if batch is None else max(batch, 0), 4))
     if (
         batch is None
         and type(action) is np.ndarray
@@ -618,6 +617,7 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
     ):
         # The common case of a single environment (what its action space samples): no copies.
         a2 = action.astype(np.float64, copy=False).reshape(1, r.n_actions)
+        out = np.empty((1, 4))
         if not K.map_action(np.ascontiguousarray(a2), r.action_map, float(n_max), out):
             raise ValueError(f"action contains NaN or infinity: {action.tolist()}")
         return out[0]
@@ -635,8 +635,7 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
         else:
             raise ValueError(f"action has shape {a.shape}; expected {shape} ({r.s.action_mode})")
     a2 = a.reshape(1, r.n_actions) if batch is None else a
-    if out.shape[0] != a2.shape[0]:
-        out = np.empty((a2.shape[0], 4))
+    out = np.empty((a2.shape[0], 4))
     # The compiled form of: clip(a, -1, 1)[..., action_map] + 1.0) * (0.5 * n_max).
     if not K.map_action(np.ascontiguousarray(a2), r.action_map, float(n_max), out):
         raise ValueError(f"action contains NaN or infinity: {a.tolist()}")
@@ -771,12 +770,10 @@ class Batch:
             self.scales, self.noise_draws(idx, rngs), self.noise, obs, F, FL,
         )  # fmt: skip
         m = len(idx)
-        if m == 1:  # the single environment: a flag, not a reduction
-            if not FL[K.FL_YQ_TERM]:
-                return {}
-        elif not K.block(FL, m, K.FL_YQ_TERM).any():
-            return {}
         yqt = K.block(FL, m, K.FL_YQ_TERM)
+        # One car (the single environment) needs its flag, not a reduction.
+        if not (FL[K.FL_YQ_TERM] if m == 1 else yqt.any()):
+            return {}
         s = self.r.s
         msgs = {}
         for j in np.nonzero(yqt)[0]:

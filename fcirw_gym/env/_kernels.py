@@ -70,9 +70,6 @@ def block(buf: np.ndarray, m: int, start: int, width: int = 0) -> np.ndarray:
     return buf[start * m : (start + width) * m].reshape(m, width)
 
 
-# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
-# reference counting): otherwise every call does an atomic incref/decref per array argument,
-# ~10 % of a step in perf (docs/performance.md).
 @njit(cache=True, inline="always")
 def _lookup(trk, n, ts0, tds, s, rows, k):
     """track_lookup's interpolation of curvature and cant at s into rows[k]."""
@@ -88,6 +85,9 @@ def _lookup(trk, n, ts0, tds, s, rows, k):
     rows[k, 1] = trk[i, 1] * (1.0 - w) + trk[i + 1, 1] * w
 
 
+# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
+# reference counting): otherwise every call does an atomic incref/decref per array argument,
+# ~10 % of a step in perf (docs/performance.md).
 @njit(cache=True, _nrt=False)
 def observe_row(x, ws, body, cmd, trk, n, ts0, tds, fs, cfg, scales, rows, o):
     """Clean scaled observation of one car into o (float64), as _engine.observe.

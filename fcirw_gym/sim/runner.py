@@ -188,8 +188,6 @@ class Simulation:
         # not depend on how it is cut into calls (see core.model.advance_ws).
         self._ws = M.new_workspace()
         self._y_limit = vehicle.y_limit
-        # advance_ws's dispatch on the scheme, done once (advance is called every control period).
-        self._etd = self.params[M.P_SCHEME] == M.SCHEME_ETDRK4
         self.wheel_out = np.zeros((8, L.N_WHEEL_OUT))
         self.ws_out = np.zeros((4, L.N_WS_OUT))
         self.body_out = np.zeros((3, L.N_BODY_OUT))
@@ -202,16 +200,10 @@ class Simulation:
     def advance(self, n_steps: int) -> tuple[int, int]:
         """Advance by n_steps integration steps; returns (status, steps_done)."""
         tab = self._tab
-        if self._etd:
-            status, done = M.advance_etdrk4(
-                self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-                self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit, self._ws,
-            )  # fmt: skip
-        else:
-            status, done = M.advance_rk4(
-                self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-                self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit,
-            )  # fmt: skip
+        status, done = M.advance_ws(
+            self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
+            self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit, self._ws,
+        )  # fmt: skip
         self.t += done * self.dt
         return status, done
 
