@@ -1,9 +1,9 @@
 """Throughput of the FCIRW environments next to gymnasium's HalfCheetah-v5.
 
 ``python benchmarks/bench_env.py`` prints steps per second (one step = one 10 ms control
-period, 20 RK4 steps of the car) for the single environment in each action mode, the native
-vector environment with 1, 8, 64 and 256 cars (car-steps per second), and MuJoCo's
-HalfCheetah-v5 when mujoco imports, with the ratios.
+period: six exponential RK4 steps of the car at the default dt) for the single environment in
+each action mode, the native vector environment with 1, 8, 64 and 256 cars (car-steps per
+second), and MuJoCo's HalfCheetah-v5 when mujoco imports, with the ratios.
 
 Every figure is the median of ``--repeat`` rounds (default 3) measured interleaved, so that a
 load change on a shared machine hits all of them alike. It also splits a step into the physics
@@ -21,6 +21,7 @@ build); ``single_step_only`` excludes them.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from typing import Any
 
@@ -207,8 +208,10 @@ STEP_CASES = (
 )  # fmt: skip
 
 
-def _episode(scenario: str | None, split: str | None, seed: int, policy: str, dt: float):
-    kw: dict[str, Any] = {"dt": dt}
+def _episode(
+    scenario: str | None, split: str | None, seed: int, policy: str, dt: float, **extra: Any
+):
+    kw: dict[str, Any] = {"dt": dt, **extra}
     if scenario is not None:
         kw["scenario"] = scenario
     if split is not None:
@@ -238,7 +241,9 @@ def _episode(scenario: str | None, split: str | None, seed: int, policy: str, dt
     return info["scenario"], np.array([wear / n, np.sqrt(y2 / n), ret, yq])
 
 
-def step_accuracy(dts=(1e-3, 2e-3), reference_dt: float = 2.5e-4) -> list[dict[str, Any]]:
+def step_accuracy(
+    dts=(1e-3, 1.0 / 700.0, 1.0 / 600.0, 2e-3), reference_dt: float = 1.25e-4
+) -> list[dict[str, Any]]:
     """Episode-level effect of the environment's integration step (docs/performance.md): per
     case of STEP_CASES, mean wear power, RMS lateral displacement, return and peak Y/Q of a whole
     episode at each dt, in % against reference_dt. A few minutes."""
@@ -257,6 +262,36 @@ def step_accuracy(dts=(1e-3, 2e-3), reference_dt: float = 2.5e-4) -> list[dict[s
     return rows
 
 
+def hunting_spread(
+    dts=(2.5e-4, 1e-3, 1.0 / 600.0, 2e-3), n_speeds: int = 10, spread_kmh: float = 0.15
+) -> dict[str, Any]:
+    """The straight_hunting case's sensitivity (docs/performance.md): its limit cycle moves
+    its episode metrics by several % for a 0.01 % change of speed, more than a step change
+    does. Per dt, the mean and relative std (%) of (wear, rms_y, return, yq_max) over n_speeds
+    speeds evenly in 300 +- spread_kmh km/h, and each mean's difference from the first dt's
+    (the converged reference) in % with its standard error. About a minute."""
+    from tqdm import tqdm
+
+    speeds = np.linspace(300.0 - spread_kmh, 300.0 + spread_kmh, n_speeds)
+    runs = {}
+    for dt in tqdm(dts, desc="hunting spread"):
+        runs[dt] = np.array(
+            [_episode("straight_hunting", None, 0, "passive", dt, speed_kmh=v)[1] for v in speeds]
+        )
+    ref = runs[dts[0]]
+    out: dict[str, Any] = {"speeds_kmh": speeds.tolist(), "metrics": ["wear", "rms_y", "return",
+                                                                     "yq_max"]}  # fmt: skip
+    for dt, m in runs.items():
+        mean = m.mean(0)
+        row = {"mean": mean.tolist(), "std_pct": (100 * m.std(0, ddof=1) / np.abs(mean)).tolist()}
+        if dt != dts[0]:
+            se = np.sqrt(m.var(0, ddof=1) / n_speeds + ref.var(0, ddof=1) / n_speeds)
+            row["mean_diff_pct"] = (100 * (mean / ref.mean(0) - 1)).tolist()
+            row["mean_diff_se_pct"] = (100 * se / np.abs(ref.mean(0))).tolist()
+        out[f"{dt * 1e3:.3g}ms"] = row
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
@@ -265,12 +300,20 @@ def main() -> None:
     ap.add_argument(
         "--step-accuracy",
         action="store_true",
-        help="only the episode-level effect of dt = 1 and 2 ms (docs/performance.md)",
+        help="only the episode-level effect of the integration step (docs/performance.md)",
+    )
+    ap.add_argument(
+        "--hunting-spread",
+        action="store_true",
+        help="only the straight_hunting case's sensitivity to speed and step",
     )
     args = ap.parse_args()
     if args.step_accuracy:
         for row in step_accuracy():
             print(row)
+        return
+    if args.hunting_spread:
+        print(json.dumps(hunting_spread(), indent=1))
         return
     res = run(args.single_steps, args.vector_steps, args.repeat)
     print(f"medians of {res['repeat']} interleaved rounds")

@@ -102,7 +102,7 @@ def test_linear_part_matches_the_stiffest_modes_of_the_linearised_car(kind):
     Ti = np.empty((4, 4, 4))
     M._linear_part(
         veh.params, gen, c, cb, T, Ti, *_clusters(veh.params), np.empty((3, 3)), np.empty((3, 3)),
-        np.empty(3), np.empty(3), np.full((4, 3), -1.0), np.zeros(4, bool), np.full(4, np.inf),
+        np.empty(3), np.empty(3), np.full((4, 3), -1.0), np.zeros(4, bool), np.full(4, np.nan),
         np.zeros(4, bool),
     )  # fmt: skip
     for i in range(4):

@@ -660,13 +660,17 @@ def _all_finite(v):
 
 
 # Taylor coefficients (z^0..z^11) of the ETDRK4 weights f1, f2, f3 (Cox & Matthews 2002,
-# J. Comput. Phys. 176, eq. 26), for |z| < 1 where the closed forms lose digits to cancellation.
+# J. Comput. Phys. 176, eq. 26), for |z| < 0.5 where the closed forms lose digits to cancellation
+# (within ~1e-12 of exact on both sides; with |z| < 1 the truncated series erred by up to 1e-8).
 _F1 = np.array([1 / 6, 1 / 6, 3 / 40, 1 / 45, 5 / 1008, 1 / 1120, 7 / 51840, 1 / 56700,
                 9 / 4435200, 1 / 4790016, 11 / 566092800, 1 / 605404800])  # fmt: skip
 _F2 = np.array([1 / 3, 1 / 6, 1 / 20, 1 / 90, 1 / 504, 1 / 3360, 1 / 25920, 1 / 226800,
                 1 / 2217600, 1 / 23950080, 1 / 283046400, 1 / 3632428800])  # fmt: skip
 _F3 = -np.array([-1 / 6, 0.0, 1 / 120, 1 / 360, 1 / 1680, 1 / 10080, 1 / 72576,
                  1 / 604800, 1 / 5702400, 1 / 59875200, 1 / 691891200, 1 / 8717829120])  # fmt: skip
+
+
+_PHI1 = np.array([1.0 / math.factorial(j + 1) for j in range(12)])  # phi1(z) = (e^z - 1) / z
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -682,11 +686,8 @@ def _etd_weights(z):
     """exp(z), exp(z/2), phi1(z/2) = (exp(z/2) - 1)/(z/2), and ETDRK4's f1, f2, f3 at z = h c."""
     e2 = math.exp(0.5 * z)
     e = e2 * e2
-    if abs(z) < 1.0:
-        zh = 0.5 * z
-        phi = 1.0 + zh * (0.5 + zh * (1 / 6 + zh * (1 / 24 + zh * (1 / 120 + zh * (1 / 720
-              + zh * (1 / 5040 + zh / 40320))))))  # fmt: skip
-        return e, e2, phi, _poly(_F1, z), _poly(_F2, z), _poly(_F3, z)
+    if abs(z) < 0.5:
+        return e, e2, _poly(_PHI1, 0.5 * z), _poly(_F1, z), _poly(_F2, z), _poly(_F3, z)
     z3 = z * z * z
     f1 = (-4.0 - z + e * (4.0 - 3.0 * z + z * z)) / z3
     f2 = 2.0 * (2.0 + z + e * (z - 2.0)) / z3
@@ -969,7 +970,8 @@ def _linear_part(
         r_l = gen[lin + LIN_R_L]
         r_r = gen[lin + LIN_R_R]
         c_lat = -(gen[lin + LIN_F22] + 2.0 * P[P_CPY]) / P[P_M_WS]
-        fresh_lat[i] = abs(c_lat - held_lat[i]) > REFRESH_TOL * abs(held_lat[i])
+        # Written as "not within" so that a NaN held value (a new workspace) counts as fresh.
+        fresh_lat[i] = not abs(c_lat - held_lat[i]) <= REFRESH_TOL * abs(held_lat[i])
         if fresh_lat[i]:
             held_lat[i] = c_lat
             c[VEL + WS0 + 2 * i] = c_lat
@@ -1187,10 +1189,10 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         rigid[i] = int(P[P_KIND0 + i]) == KIND_RIGID
     if hdr[0] != 1.0 or hdr[1] != h:
         # New workspace (or a new step): clusters, defaults, the constant bogie part; every
-        # block and lateral rate is built at the first step (held = -1, inf).
+        # block and lateral rate is built at the first step (held = -1, NaN).
         _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl_f, W)
         held[:, :] = -1.0
-        held_lat[:] = np.inf
+        held_lat[:] = np.nan
         _no_linear_part(diag)
         _no_linear_part(blk)
         # Yaw dampers (and any longitudinal secondary damping) on each bogie's yaw rate [1/s].

@@ -26,6 +26,7 @@ from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
 from fcirw_gym.env import _kernels as K
 from fcirw_gym.env.scenarios import (
+    RANDOM_SPEED_KMH,
     SCENARIO_NAMES,
     SPLITS,
     Scenario,
@@ -46,7 +47,14 @@ ACTION_MAP: dict[str, tuple[int, int, int, int]] = {
 }
 OBSERVATION_SETS = ("sensors", "full")
 OBS_BOUND = 10.0  # every scaled element is clipped to [-OBS_BOUND, OBS_BOUND]
-DEFAULT_MAX_DT = 1.0e-3  # s, largest default integration step
+# The default integration step: the largest dividing the control period that is at most
+# DEFAULT_MAX_DT and at most DEFAULT_DT_PER_SPEED * V at the slowest speed the episodes can run
+# (the creep damping left in the explicit part grows as 1 / V). Both from the episode-level step
+# study of docs/performance.md: at 1.67 ms every metric of the study's cases stays within 1 % of
+# a 0.125 ms reference (the flange's peak Y/Q on paper_curving 0.9 %), and at low speed the wear
+# power needs about 0.4 ms at 10 km/h (tests/test_env_step.py).
+DEFAULT_MAX_DT = 1.0 / 600.0  # s (6 steps per 10 ms control period)
+DEFAULT_DT_PER_SPEED = 4.0e-4 / (10.0 / 3.6)  # s per m/s: 0.4 ms at 10 km/h
 
 # Nadal's limit (Y/Q)_lim = (tan d - mu) / (1 + mu tan d): 1.34 for d = 70 deg, mu = 0.3. The
 # default termination limit is the 0.8 of EN 14363 / UIC 518, which keeps a safety margin of
@@ -263,10 +271,15 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
     _choice("observation", s.observation, list(OBSERVATION_SETS))
     _choice("split", s.split, sorted(SPLITS))
     cp = _num("control_period", s.control_period, 0.0, 1.0, lo_open=True)
+    if s.speed_kmh is not None:
+        _num("speed_kmh", s.speed_kmh, 10.0, 600.0)
+    fixed = (
+        None
+        if (isinstance(s.scenario, str) and s.scenario == "random")
+        else to_scenario(s.scenario)
+    )
     if s.dt is None:
-        # ETDRK4 at 1 ms stays within about 1 % of the reference solution (docs/model.md).
-        dt = cp / math.ceil(cp / DEFAULT_MAX_DT - 1e-9)
-        s = dataclasses.replace(s, dt=dt)
+        s = dataclasses.replace(s, dt=default_dt(cp, slowest_speed_kmh(s, fixed)))
     dt = _num("dt", s.dt, 1e-6, 5e-3)
     n_sub = int(round(cp / dt))
     if n_sub < 1 or abs(n_sub * dt - cp) > 1e-9 * max(1.0, cp):
@@ -280,8 +293,6 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
     _num("initial_offset_mm", s.initial_offset_mm, 0.0, 15.0)
     if s.duration_s is not None:
         _num("duration_s", s.duration_s, 0.0, 3600.0, lo_open=True)
-    if s.speed_kmh is not None:
-        _num("speed_kmh", s.speed_kmh, 10.0, 600.0)
     if isinstance(s.obs_delay, bool) or not isinstance(s.obs_delay, (int, np.integer)):
         raise ValueError(f"obs_delay = {s.obs_delay!r} must be an int >= 0 (control periods)")
     if not 0 <= s.obs_delay <= 100:
@@ -323,11 +334,6 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
     ap = s.actuator_params if s.actuator_params is not None else ActuatorParams()
     if not isinstance(vp, VehicleParams) or not isinstance(ap, ActuatorParams):
         raise ValueError("vehicle_params / actuator_params must be VehicleParams / ActuatorParams")
-    fixed = (
-        None
-        if (isinstance(s.scenario, str) and s.scenario == "random")
-        else to_scenario(s.scenario)
-    )
     return Resolved(
         s=s,
         n_actions=ACTION_MODES[s.action_mode],
@@ -343,6 +349,23 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
         actuator=ap,
         fixed_scenario=fixed,
     )
+
+
+def slowest_speed_kmh(s: EnvSettings, fixed: Scenario | None) -> float:
+    """The lowest speed [km/h] an episode with these settings can run at: speed_kmh if set,
+    else the fixed scenario's, else the bottom of the random scenarios' range."""
+    if s.speed_kmh is not None:
+        return float(s.speed_kmh)
+    if fixed is not None:
+        return float(fixed.speed_kmh)
+    return float(RANDOM_SPEED_KMH[0])
+
+
+def default_dt(control_period: float, speed_kmh: float) -> float:
+    """The default integration step [s] for a control period [s] and the slowest speed
+    [km/h]: the largest control_period / n <= min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * V)."""
+    cap = min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * speed_kmh / 3.6)
+    return control_period / math.ceil(control_period / cap - 1e-9)
 
 
 def to_scenario(spec: Any) -> Scenario:

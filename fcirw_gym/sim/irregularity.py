@@ -255,13 +255,16 @@ def _window(s: np.ndarray, start: float, end: float) -> tuple[np.ndarray, np.nda
     return w, dw
 
 
-@njit(cache=True)
+# reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster: a random scenario's
+# reset is mostly this sum); the results move at the 1e-12 level of the rotation's own
+# round-off. No nnan / ninf: NaN and inf keep their IEEE meaning.
+@njit(cache=True, fastmath={"reassoc", "contract"})
 def _harmonic_sum(s, omega, amp, phase):
     """sum_k amp_k cos(omega_k s + phase_k) and its d/ds at each s.
 
     On a uniform grid (the track table) each harmonic is advanced by one complex rotation per
     step instead of a cos/sin call; it is re-seeded exactly every 256 points so round-off cannot
-    accumulate (drift < 1e-13 relative). Non-uniform points fall back to direct evaluation.
+    accumulate (drift < 1e-12 relative). Non-uniform points fall back to direct evaluation.
     """
     n = s.size
     m = omega.size
