@@ -105,7 +105,7 @@ def test_lateral_creep_damping_is_in_the_linear_part():
     v = 60.0 / 3.6
     sim = Simulation(veh, trk, v, dt=1e-3)
     sim.advance(1)
-    c = sim._ws[5][0]
+    c = M.workspace_part(sim._ws, "diag")[0]
     rates = np.array([c[L.VEL + L.WS0 + 2 * i] for i in range(4)])
     # -(f22_L + f22_R) / (V m) - 2 c_py / m, with f22 = G a b C22 at the nominal load: order
     # -10^2..-10^3 1/s at 60 km/h; all four wheelsets alike on straight track.

@@ -64,8 +64,7 @@ def _build(stamp: str):
         for c in range(lo, hi):
             if status[c] != 0:
                 continue
-            ws = (wss[0][c], wss[1][c], wss[2][c], wss[3][c], wss[4][c], wss[5][c], wss[6][c],
-                  wss[7][c], wss[8][c], wss[9][c], wss[10][c], wss[11][c], wss[12][c])  # fmt: skip
+            ws = (wss[0][c], wss[1][c], wss[2][c])
             st, done = advance_etdrk4(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
                 n_steps, y_limits[c], ws,
@@ -82,7 +81,7 @@ def _build(stamp: str):
 
 # advance_many unpacks a car's workspace element by element (numba cannot build the tuple in a
 # loop): it must list every array of the workspace.
-assert len(WS_SHAPES) == 13, "update the per-car workspace tuple in advance_many"
+assert len(WS_SHAPES) == 3, "update the per-car workspace tuple in advance_many"
 
 #: The sources' hash the kernel below is keyed by (taken at import).
 STAMP = source_stamp()

@@ -49,8 +49,11 @@ from fcirw_gym.core.layout import (
     HEADING,
     LATERAL,
     N_BODY_DOF,
+    N_BODY_OUT,
     N_STATE,
     N_TRACK_COLUMNS,
+    N_WHEEL_OUT,
+    N_WS_OUT,
     NORMAL0,
     S_ACC_Y,
     S_ATTACK,
@@ -812,46 +815,85 @@ def _invert4(A, Ai, W):
 
 MODE_RIGID, MODE_FREE, MODE_STICK_L, MODE_STICK_R, MODE_STICK_BOTH = 0, 1, 2, 3, 4
 N_MODES = 5
-# The exponential integrator's workspace: a tuple of arrays carried between calls of one car
-# (shapes below; a batch has a leading car axis). WS_HDR holds [1.0 once initialised, the step
-# h it was built for]; zeroing it makes the next call start afresh.
-WS_SHAPES = (
-    (2,),  # WS_HDR
-    (4, 3),  # WS_HELD: each block's (mode, f11 left, f11 right) when last built
-    (4,),  # WS_HELD_LAT: the lateral rates when last set
-    (4, 4, 4),  # WS_T: slots -> modal coordinates, per wheelset
-    (4, 4, 4),  # WS_TI: back
-    (7, N_STATE),  # WS_DIAG: c, E, E2, PH, W1, W2, W3 on the state's slots
-    (7, 16),  # WS_BLOCK: the same for the blocks' modal coordinates (4 i + p)
-    (5, 4, 4),  # WS_A: cluster maps per spin mode (N_MODES)
-    (5, 4, 4),  # WS_AI: their inverses
-    (5, 2),  # WS_INERTIA: cluster inertias
-    (5, 2),  # WS_ON_L: left wheel's creep acts on cluster j
-    (5, 2),  # WS_ON_R
-    (5,),  # WS_NCL: clusters per mode (as floats)
+# The exponential integrator's workspace, carried between calls of one car: three flat arrays
+# (floats, ints, flags; a batch has a leading car axis), carved into views by advance_etdrk4.
+# Three arrays, not one per part: every array of a call costs ~0.1 us to pass from Python, and
+# the scratch is kept here because allocating ~25 small arrays cost ~4 us per call.
+# The float array's parts in order, (name, shape): the integrator's state, then its scratch.
+WS_FLOAT_PARTS = (
+    ("hdr", (2,)),  # [1.0 once initialised, the step h it was built for]; zero: start afresh
+    ("held", (4, 3)),  # each block's (mode, f11 left, f11 right) when last built
+    ("held_lat", (4,)),  # the lateral rates when last set
+    ("T", (4, 4, 4)),  # slots -> modal coordinates, per wheelset
+    ("Ti", (4, 4, 4)),  # back
+    ("diag", (7, N_STATE)),  # c, E, E2, PH, W1, W2, W3 on the state's slots
+    ("blk", (7, 16)),  # the same for the blocks' modal coordinates (4 i + p)
+    ("A", (N_MODES, 4, 4)),  # cluster maps per spin mode
+    ("Ai", (N_MODES, 4, 4)),  # their inverses
+    ("inertia", (N_MODES, 2)),  # cluster inertias
+    ("on_l", (N_MODES, 2)),  # left wheel's creep acts on cluster j
+    ("on_r", (N_MODES, 2)),
+    ("n_cl", (N_MODES,)),  # clusters per mode (as floats)
+    # scratch:
+    ("stages", (8, N_STATE)),  # k1..k4, the stage states xa, xb, xc, the step's start
+    ("wo", (8, N_WHEEL_OUT)),  # rhs's outputs (unused while stepping)
+    ("so", (4, N_WS_OUT)),
+    ("bo", (3, N_BODY_OUT)),
+    ("rows", (7, N_TRACK_COLUMNS)),  # track rows at the bodies
+    ("ss", (7,)),  # the bodies' positions along the track
+    ("crow", (N_COLUMNS,)),  # a contact-table row
+    ("gen", (GEN_SIZE,)),  # generalised forces and the linear part's inputs
+    ("tr", (8, 16)),  # the stages in the blocks' modal coordinates
+    ("S", (3, 3)),  # a block's matrix
+    ("Q", (3, 3)),  # its eigenvectors
+    ("lam", (3,)),
+    ("msq", (3,)),
+    ("W", (4, 8)),  # _spin_clusters' scratch
 )
+WS_OFFSETS: dict[str, int] = {}
+_off = 0
+for _name, _shape in WS_FLOAT_PARTS:
+    WS_OFFSETS[_name] = _off
+    _off += int(np.prod(_shape))
+WS_SHAPES = (
+    (_off,),  # float64: WS_FLOAT_PARTS
+    (16 + N_MODES,),  # int64: each wheelset's block slots (4 x 4), clusters per mode
+    (3, 4),  # bool: fresh, fresh_lat, rigid per wheelset
+)
+WS_DTYPES = (np.float64, np.int64, np.bool_)
+(_O_HDR, _O_HELD, _O_HELD_LAT, _O_T, _O_TI, _O_DIAG, _O_BLK, _O_A, _O_AI, _O_INERTIA, _O_ON_L,
+ _O_ON_R, _O_NCL, _O_STAGES, _O_WO, _O_SO, _O_BO, _O_ROWS, _O_SS, _O_CROW, _O_GEN, _O_TR, _O_S,
+ _O_Q, _O_LAM, _O_MSQ, _O_W) = (WS_OFFSETS[n] for n, _ in WS_FLOAT_PARTS)  # fmt: skip
 
 
 def new_workspace(n_cars: int | None = None) -> tuple[np.ndarray, ...]:
     """A fresh workspace for ``advance_ws`` (one car), or for a batch of n_cars (each array with
     a leading car axis)."""
     lead = () if n_cars is None else (int(n_cars),)
-    return tuple(np.zeros(lead + shape) for shape in WS_SHAPES)
+    return tuple(np.zeros(lead + shape, dt) for shape, dt in zip(WS_SHAPES, WS_DTYPES, strict=True))
+
+
+def workspace_part(ws: tuple[np.ndarray, ...], name: str) -> np.ndarray:
+    """A view of one part of a single car's workspace by its WS_FLOAT_PARTS name (for checks
+    and diagnostics; the kernels carve the same views)."""
+    shape = dict(WS_FLOAT_PARTS)[name]
+    o = WS_OFFSETS[name]
+    return ws[0][o : o + int(np.prod(shape))].reshape(shape)
 
 
 def reset_workspace(ws: tuple[np.ndarray, ...], car: int | None = None) -> None:
     """Make the next call with ws (or with car's row of a batch's) start afresh: after a reset
     of the car's state or a change of its parameters."""
     if car is None:
-        ws[0][:] = 0.0
+        ws[0][_O_HDR : _O_HDR + 2] = 0.0
     else:
-        ws[0][car] = 0.0
+        ws[0][car, _O_HDR : _O_HDR + 2] = 0.0
 
 
 REFRESH_TOL = 0.1  # relative change of a wheel's f11 that rebuilds its block (_linear_part)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
     """Per spin mode m (MODE_*): A[m] maps a wheelset's slots (yaw rate, left, right, shaft
     spin) to (yaw rate, cluster spins..., in-cluster slips or unused), Ai[m] = A[m]^-1.
@@ -1151,12 +1193,11 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     return advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
     """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments'
     batch calls). On a linear part of zero it is the same RK4."""
     n = x.shape[0]
-    k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
     h = dt
     # rhs's want_outputs (nout) as a runtime value: a literal True / False would make numba compile
     # rhs once per literal (~3-4 s more on a fresh machine).
@@ -1167,21 +1208,44 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
     # modal coordinates zb = T[i] x[idx[i]] (small arrays, suffix B); the lateral velocities and
     # the bogie yaw rates have a diagonal linear part c in place; every other slot has c = 0,
     # where the formulas reduce to RK4's.
-    hdr, held, held_lat, T, Ti, diag, blk, A, Ai, inertia, on_l, on_r, n_cl_f = ws
+    # The workspace's views (WS_FLOAT_PARTS; compile-time offsets and shapes).
+    sc, isc, flags = ws
+    hdr = sc[_O_HDR : _O_HDR + 2]
+    held = sc[_O_HELD : _O_HELD + 12].reshape((4, 3))
+    held_lat = sc[_O_HELD_LAT : _O_HELD_LAT + 4]
+    T = sc[_O_T : _O_T + 64].reshape((4, 4, 4))
+    Ti = sc[_O_TI : _O_TI + 64].reshape((4, 4, 4))
+    diag = sc[_O_DIAG : _O_DIAG + 7 * N_STATE].reshape((7, N_STATE))
+    blk = sc[_O_BLK : _O_BLK + 112].reshape((7, 16))
+    A = sc[_O_A : _O_A + 16 * N_MODES].reshape((N_MODES, 4, 4))
+    Ai = sc[_O_AI : _O_AI + 16 * N_MODES].reshape((N_MODES, 4, 4))
+    inertia = sc[_O_INERTIA : _O_INERTIA + 2 * N_MODES].reshape((N_MODES, 2))
+    on_l = sc[_O_ON_L : _O_ON_L + 2 * N_MODES].reshape((N_MODES, 2))
+    on_r = sc[_O_ON_R : _O_ON_R + 2 * N_MODES].reshape((N_MODES, 2))
+    n_cl_f = sc[_O_NCL : _O_NCL + N_MODES]
     c, E, E2, PH, W1, W2, W3 = diag[0], diag[1], diag[2], diag[3], diag[4], diag[5], diag[6]
     cb, EB, E2B, PHB, W1B, W2B, W3B = blk[0], blk[1], blk[2], blk[3], blk[4], blk[5], blk[6]
-    tr = np.empty((8, 16))  # the stages in the blocks' modal coordinates
+    # N_STATE, not n: compile-time offsets let LLVM see that the stage rows do not overlap.
+    stages = sc[_O_STAGES : _O_STAGES + 8 * N_STATE].reshape((8, N_STATE))
+    k1, k2, k3, k4 = stages[0], stages[1], stages[2], stages[3]
+    xa, xb, xc, x_prev = stages[4], stages[5], stages[6], stages[7]
+    wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((8, N_WHEEL_OUT))
+    so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((4, N_WS_OUT))
+    bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((3, N_BODY_OUT))
+    rows = sc[_O_ROWS : _O_ROWS + 7 * N_TRACK_COLUMNS].reshape((7, N_TRACK_COLUMNS))
+    ss = sc[_O_SS : _O_SS + 7]
+    crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
+    gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
+    tr = sc[_O_TR : _O_TR + 128].reshape((8, 16))
     zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B = tr[0], tr[1], tr[2], tr[3], tr[4], tr[5], tr[6], tr[7]
-    S = np.empty((3, 3))
-    Q = np.empty((3, 3))
-    lam = np.empty(3)
-    msq = np.empty(3)
-    W = np.empty((4, 8))
-    idx = np.empty((4, 4), np.int64)
-    n_cl = np.empty(N_MODES, np.int64)
-    fresh = np.zeros(4, np.bool_)
-    fresh_lat = np.zeros(4, np.bool_)
-    rigid = np.zeros(4, np.bool_)
+    S = sc[_O_S : _O_S + 9].reshape((3, 3))
+    Q = sc[_O_Q : _O_Q + 9].reshape((3, 3))
+    lam = sc[_O_LAM : _O_LAM + 3]
+    msq = sc[_O_MSQ : _O_MSQ + 3]
+    W = sc[_O_W : _O_W + 32].reshape((4, 8))
+    idx = isc[:16].reshape((4, 4))
+    n_cl = isc[16 : 16 + N_MODES]
+    fresh, fresh_lat, rigid = flags[0], flags[1], flags[2]
     for i in range(4):
         idx[i, 0] = VEL + WS0 + 2 * i + 1
         for k in range(3):
