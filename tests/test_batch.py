@@ -75,7 +75,8 @@ def _per_car(args, calls):
             )  # fmt: skip
         out["status"][c], out["steps"][c] = st, done
         M.outputs(out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["wheel_out"][c],
-                  out["ws_out"][c], out["body_out"][c])  # fmt: skip
+                  out["ws_out"][c], out["body_out"][c],
+                  tuple(w[c] for w in out["wss"]))  # fmt: skip
     return out
 
 
@@ -112,7 +113,7 @@ def test_advance_many_first_call_equals_advance_and_outputs(track):
         assert (got["status"][c], got["steps"][c]) == (st, done)
         assert np.array_equal(got["X"][c], x)
         wo, so, bo = np.zeros((8, L.N_WHEEL_OUT)), np.zeros((4, L.N_WS_OUT)), np.zeros((3, 5))
-        M.outputs(x, args["U"][c], args["Ps"][c], *tab, *trk, wo, so, bo)
+        M.outputs(x, args["U"][c], args["Ps"][c], *tab, *trk, wo, so, bo, M.new_workspace())
         assert np.array_equal(got["wheel_out"][c], wo)
         assert np.array_equal(got["ws_out"][c], so)
         assert np.array_equal(got["body_out"][c], bo)

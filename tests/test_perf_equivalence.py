@@ -55,6 +55,8 @@ def test_derivative_equals_outputs_derivative(track):
     common = (sim.x, sim.u, veh.params, tab.values, tab.y_min, tab.dy, sim._trk, track.s0,
               track.ds)  # fmt: skip
     d1 = M.derivative(*common)
-    d2 = M.outputs(*common, sim.wheel_out, sim.ws_out, sim.body_out)
+    ws = M.new_workspace()
+    M.outputs(*common, sim.wheel_out, sim.ws_out, sim.body_out, ws)
+    d2 = M.workspace_part(ws, "stages")[0]
     assert np.all(np.isfinite(d1))
     assert _close(d1, d2) <= RTOL

@@ -73,7 +73,7 @@ def _build(stamp: str):
             steps[c] = done
             outputs(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c],
-                wheel_out[c], ws_out[c], body_out[c],
+                wheel_out[c], ws_out[c], body_out[c], ws,
             )  # fmt: skip
 
     return advance_many

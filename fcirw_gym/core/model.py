@@ -1320,19 +1320,21 @@ def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
                       new_workspace())  # fmt: skip
 
 
-@njit(cache=True)
-def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out):
+@njit(cache=True, _nrt=False)
+def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out, ws):
     """Fill the output arrays at state x (wheel (8, N_WHEEL_OUT), wheelset (4, N_WS_OUT),
-    bodies (3, N_BODY_OUT): car, bogie 0, bogie 1)."""
-    dx = np.empty(x.shape[0])
-    rows = np.empty((7, N_TRACK_COLUMNS))
-    ss = np.empty(7)
-    crow = np.empty(N_COLUMNS)
-    gen = np.empty(GEN_SIZE)
+    bodies (3, N_BODY_OUT): car, bogie 0, bogie 1), with ws's scratch (a workspace of
+    ``new_workspace()``; its integrator state is left alone). dx/dt at x is left in the
+    workspace part "stages"[0]."""
+    sc = ws[0]
+    dx = sc[_O_STAGES : _O_STAGES + N_STATE]
+    rows = sc[_O_ROWS : _O_ROWS + 7 * N_TRACK_COLUMNS].reshape((7, N_TRACK_COLUMNS))
+    ss = sc[_O_SS : _O_SS + 7]
+    crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
+    gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
     with_outputs = x.shape[0] > 0  # a runtime True: see nout in advance_ws
     rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, with_outputs,
         rows, ss, crow, gen)  # fmt: skip
-    return dx
 
 
 @njit(cache=True)

@@ -200,7 +200,7 @@ class FCIRWVectorEnv(VectorEnv):
         M.outputs(
             self.X[c], self.U[c], self.Ps[c], self._ctabs[c], self._cy0[c], self._cdy[c],
             self._trks[c], self._ts0[c], self._tds[c], self.wheel_out[c], self.ws_out[c],
-            self.body_out[c],
+            self.body_out[c], tuple(w[c] for w in self._wss),
         )  # fmt: skip
 
     def _trk(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:

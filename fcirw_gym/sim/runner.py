@@ -211,7 +211,7 @@ class Simulation:
         tab = self._tab
         M.outputs(
             self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-            self.track.s0, self.track.ds, self.wheel_out, self.ws_out, self.body_out,
+            self.track.s0, self.track.ds, self.wheel_out, self.ws_out, self.body_out, self._ws,
         )  # fmt: skip
 
     def failure_message(self, status: int) -> str:
@@ -401,10 +401,11 @@ def simulate_reference(
     wheel = np.empty((n, 8, L.N_WHEEL_OUT))
     wss = np.empty((n, 4, L.N_WS_OUT))
     bodies = np.empty((n, 3, L.N_BODY_OUT))
+    ws = M.new_workspace()  # outputs' scratch
     for k in range(n):
         M.outputs(
             sol.y[:, k].copy(), u, P, tab.values, tab.y_min, tab.dy, trk, track.s0, track.ds,
-            wheel[k], wss[k], bodies[k],
+            wheel[k], wss[k], bodies[k], ws,
         )  # fmt: skip
     return RunResult(
         t=sol.t, state=sol.y.T.copy(), wheel=wheel, wheelset=wss, body=bodies,
