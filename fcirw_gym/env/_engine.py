@@ -197,7 +197,7 @@ class EnvSettings:
     split: str = "train"
     action_mode: str = "per_wheelset"
     control_period: float = 0.01
-    dt: float | None = None  # integration step [s]; None: the largest <= 1 ms dividing the period
+    dt: float | None = None  # integration step [s]; None: default_dt (the speed-aware default)
     observation: str = "sensors"
     obs_noise: Any = 0.0
     obs_delay: int = 0

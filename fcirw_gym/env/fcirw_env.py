@@ -48,7 +48,9 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
       ``fcirw_gym.env.scenarios.SCENARIO_NAMES``, a .json/.toml path, a dict or a Scenario.
     - split: "train" or "test" (held-out scenario seeds) for scenario="random".
     - action_mode: "per_wheelset" | "per_bogie" | "shared".
-    - control_period: s (0.01), a whole multiple of dt; dt: integration step s (5e-4).
+    - control_period: s (0.01), a whole multiple of dt; dt: integration step s (None: the
+      largest dividing control_period that is <= 1/600 s and <= 0.4 ms per 10 km/h of the
+      slowest episode speed; docs/env.md).
     - observation: "sensors" | "full"; obs_noise: std (scaled units), scalar or per element;
       obs_delay: whole control periods of measurement delay; preview_distance: m (100).
     - reward_weights: dict updating ``DEFAULT_REWARD_WEIGHTS``.

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -68,14 +69,35 @@ def psd_cross_level(omega: np.ndarray | float, spectrum: str) -> np.ndarray:
     return a * OMEGA_C**2 * o2 / ((o2 + OMEGA_R**2) * (o2 + OMEGA_C**2) * (o2 + OMEGA_S**2))
 
 
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)
+
+
 def _band_integral(psd, spectrum: str, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Integral of psd over each [lo_k, hi_k] by 8-point Gauss-Legendre (exact to ~1e-12 here:
     the bins are 0.5 % wide and the PSD is smooth)."""
-    x, w = np.polynomial.legendre.leggauss(8)
+    x, w = _GAUSS_X, _GAUSS_W
     mid = 0.5 * (lo + hi)
     half = 0.5 * (hi - lo)
     pts = mid[:, None] + half[:, None] * x[None, :]
     return half * (psd(pts, spectrum) * w[None, :]).sum(axis=1)
+
+
+@lru_cache(maxsize=32)
+def _bin_variances(
+    spectrum: str, wavelength_min_m: float, wavelength_max_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The variance of alignment and cross-level in each of the N_HARMONICS log-spaced bins
+    (the same bins as Irregularity.harmonics; seed-independent, so computed once per band).
+    Read-only arrays: callers share them."""
+    edges = np.geomspace(
+        2.0 * math.pi / wavelength_max_m, 2.0 * math.pi / wavelength_min_m, N_HARMONICS + 1
+    )
+    out = []
+    for psd in (psd_alignment, psd_cross_level):
+        v = _band_integral(psd, spectrum, edges[:-1], edges[1:])
+        v.flags.writeable = False
+        out.append(v)
+    return out[0], out[1]
 
 
 def band_rms(
@@ -190,8 +212,7 @@ class Irregularity:
         if self.spectrum == "none":
             zero = np.zeros(N_HARMONICS)
             return omega, zero, phase_a, zero.copy(), phase_c
-        var_a = _band_integral(psd_alignment, self.spectrum, a_lo, a_hi)
-        var_c = _band_integral(psd_cross_level, self.spectrum, a_lo, a_hi)
+        var_a, var_c = _bin_variances(self.spectrum, self.wavelength_min_m, self.wavelength_max_m)
         amp_a = self.amplitude_scale * np.sqrt(2.0 * var_a)
         amp_c = self.amplitude_scale * np.sqrt(2.0 * var_c)
         return omega, amp_a, phase_a, amp_c, phase_c
@@ -263,7 +284,7 @@ def _harmonic_sum(s, omega, amp, phase):
     """sum_k amp_k cos(omega_k s + phase_k) and its d/ds at each s.
 
     On a uniform grid (the track table) each harmonic is advanced by one complex rotation per
-    step instead of a cos/sin call; it is re-seeded exactly every 256 points so round-off cannot
+    step instead of a cos/sin call; it is re-seeded exactly every 1024 points so round-off cannot
     accumulate (drift < 1e-12 relative). Non-uniform points fall back to direct evaluation.
     """
     n = s.size
@@ -295,7 +316,7 @@ def _harmonic_sum(s, omega, amp, phase):
     sr = np.sin(omega * h)
     aw = amp * omega
     for i in range(n):
-        if i % 256 == 0:
+        if i % 1024 == 0:
             for k in range(m):
                 arg = omega[k] * s[i] + phase[k]
                 re[k] = np.cos(arg)
