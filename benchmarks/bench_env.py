@@ -292,6 +292,36 @@ def hunting_spread(
     return out
 
 
+def low_speed_steps(
+    speeds=(10.0, 15.0, 20.0, 30.0, 45.0, 60.0),
+    dts=(5e-4, 0.01 / 14, 1e-3, 0.01 / 7, 2e-3),
+    duration_s: float = 4.0,
+) -> list[dict[str, Any]]:
+    """The step at low speed (docs/performance.md): per speed [km/h], the passive FCIRW's mean
+    wear power on mixed_line over duration_s at each dt, and (wear, rms_y, yq_max) at the
+    default step, in % against 0.125 ms (0.0625 ms below 12 km/h). About a minute."""
+    from tqdm import tqdm
+
+    from fcirw_gym.env import _engine as E
+
+    rows = []
+    for v in tqdm(speeds, desc="low-speed steps"):
+        ref_dt = 6.25e-5 if v < 12.0 else 1.25e-4
+        kw = {"speed_kmh": v, "duration_s": duration_s}
+        _, ref = _episode("mixed_line", None, 0, "passive", ref_dt, **kw)
+        row: dict[str, Any] = {"speed_kmh": v}
+        for dt in dts:
+            _, r = _episode("mixed_line", None, 0, "passive", dt, **kw)
+            row[f"{dt * 1e3:.3g}ms_wear"] = float(100 * (r[0] / ref[0] - 1))
+        d = E.default_dt(0.01, v)
+        _, r = _episode("mixed_line", None, 0, "passive", d, **kw)
+        rel = 100 * (r / ref - 1)
+        row["default_dt_ms"] = d * 1e3
+        row["default"] = {"wear": float(rel[0]), "rms_y": float(rel[1]), "yq_max": float(rel[3])}
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
@@ -302,6 +332,7 @@ def main() -> None:
         action="store_true",
         help="only the episode-level effect of the integration step (docs/performance.md)",
     )
+    ap.add_argument("--low-speed", action="store_true", help="only the step study at 10-60 km/h")
     ap.add_argument(
         "--hunting-spread",
         action="store_true",
@@ -311,6 +342,10 @@ def main() -> None:
     if args.step_accuracy:
         for row in step_accuracy():
             print(row)
+        return
+    if args.low_speed:
+        for row in low_speed_steps():
+            print(json.dumps(row))
         return
     if args.hunting_spread:
         print(json.dumps(hunting_spread(), indent=1))
