@@ -7,6 +7,8 @@ must not outlive a change of the code compiled into it. No test measures time.
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fcirw_gym.core import batch
 from fcirw_gym.core import layout as L
@@ -153,3 +155,17 @@ def test_vector_env_threads_equal_one_thread(monkeypatch):
         assert many._threads == min(B, threads) and many._chunk_bounds == list(range(B + 1))
         assert np.array_equal(o1, o)
         assert np.array_equal(one.X, many.X)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 600), st.integers(1, 16))
+def test_chunk_bounds_cover_the_batch_with_shrinking_chunks(n_cars, threads):
+    b = vector_env.chunk_bounds(n_cars, threads)
+    sizes = np.diff(b)
+    assert b[0] == 0 and b[-1] == n_cars
+    assert np.all(sizes >= 1)
+    assert np.all(np.diff(sizes) <= 0)  # guided: never a larger chunk after a smaller one
+    # The tail a thread can be left waiting for is one car once the batch has a car per chunk.
+    if n_cars >= 2 * threads:
+        assert sizes[-1] == 1
+    assert sizes[0] <= max(1, n_cars // (2 * threads))

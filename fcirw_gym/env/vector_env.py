@@ -41,8 +41,20 @@ def physics_threads() -> int:
     return max(1, int(numba.config.NUMBA_NUM_THREADS))
 
 
-#: Chunks of the batch per physics thread (see FCIRWVectorEnv._advance).
-CHUNKS_PER_THREAD = 4
+def chunk_bounds(n_cars: int, threads: int) -> list[int]:
+    """Bounds of the contiguous chunks the physics threads take in turn (FCIRWVectorEnv.
+    _advance): guided scheduling, each chunk half the remaining cars' share per thread
+    (at least one car), so the first chunks are large and the last ones a car each. A thread
+    that ends early waits for at most about one car; equal chunks waited for up to one chunk
+    (-9 % per 64-car step on 2 threads against 4 equal chunks per thread; docs/performance.md)."""
+    bounds = [0]
+    left = n_cars
+    while left > 0:
+        size = min(left, max(1, left // (2 * threads)))
+        bounds.append(bounds[-1] + size)
+        left -= size
+    return bounds
+
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
@@ -145,9 +157,7 @@ class FCIRWVectorEnv(VectorEnv):
         self._no_failures = np.array([""] * B, dtype=object)
         self._obs = np.zeros((B, self._r.n_obs), dtype=np.float32)
         self._threads = min(B, physics_threads())
-        # A few chunks per thread for the balancing in _advance; a call costs ~2 us, a car ~100.
-        n = min(B, CHUNKS_PER_THREAD * self._threads)
-        self._chunk_bounds = [round(k * B / n) for k in range(n + 1)]
+        self._chunk_bounds = chunk_bounds(B, self._threads)
         self._was_reset = False
         self._renderers: list[Any] = []
         self._last_infos: dict[str, Any] = {}
