@@ -1198,6 +1198,8 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
     """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments'
     batch calls). On a linear part of zero it is the same RK4."""
     n = x.shape[0]
+    if n != N_STATE:  # the workspace's stage rows hold N_STATE values
+        raise ValueError("advance_etdrk4: x must hold N_STATE values")
     h = dt
     # rhs's want_outputs (nout) as a runtime value: a literal True / False would make numba compile
     # rhs once per literal (~3-4 s more on a fresh machine).
@@ -1326,6 +1328,8 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
     bodies (3, N_BODY_OUT): car, bogie 0, bogie 1), with ws's scratch (a workspace of
     ``new_workspace()``; its integrator state is left alone). dx/dt at x is left in the
     workspace part "stages"[0]."""
+    if x.shape[0] != N_STATE:  # dx is a scratch row of N_STATE values
+        raise ValueError("outputs: x must hold N_STATE values")
     sc = ws[0]
     dx = sc[_O_STAGES : _O_STAGES + N_STATE]
     rows = sc[_O_ROWS : _O_ROWS + 7 * N_TRACK_COLUMNS].reshape((7, N_TRACK_COLUMNS))
