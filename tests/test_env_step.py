@@ -10,6 +10,7 @@ measures time.
 from __future__ import annotations
 
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -41,6 +42,15 @@ def test_default_step_rule(kwargs, dt):
     r = E.resolve(kwargs)
     assert math.isclose(r.s.dt, dt, rel_tol=1e-12)
     assert math.isclose(r.n_sub * r.s.dt, r.period, rel_tol=1e-12)
+
+
+def test_a_large_explicit_step_at_low_speed_warns():
+    with pytest.warns(UserWarning, match="dt = 0.002 s is more than twice"):
+        E.resolve({"speed_kmh": 10.0, "dt": 2e-3})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        E.resolve({"speed_kmh": 10.0, "dt": 5e-4})  # within twice the cap: quiet
+        E.resolve({"dt": 2e-3})  # 80 km/h and up: the cap is 1/600 s
 
 
 def test_default_step_caps():

@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import json
 import math
+import warnings
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -278,9 +279,18 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
         if (isinstance(s.scenario, str) and s.scenario == "random")
         else to_scenario(s.scenario)
     )
+    v_min = slowest_speed_kmh(s, fixed)
     if s.dt is None:
-        s = dataclasses.replace(s, dt=default_dt(cp, slowest_speed_kmh(s, fixed)))
+        s = dataclasses.replace(s, dt=default_dt(cp, v_min))
     dt = _num("dt", s.dt, 1e-6, 5e-3)
+    cap = step_cap(v_min)
+    if dt > 2.0 * cap:
+        warnings.warn(
+            f"dt = {dt:g} s is more than twice the largest default step for {v_min:g} km/h "
+            f"({cap:g} s): at low speed the episode metrics lose accuracy fast (wear power "
+            "+22 % at 10 km/h and 1 ms, docs/performance.md); dt=None picks the step",
+            stacklevel=3,
+        )
     n_sub = int(round(cp / dt))
     if n_sub < 1 or abs(n_sub * dt - cp) > 1e-9 * max(1.0, cp):
         raise ValueError(
@@ -361,11 +371,16 @@ def slowest_speed_kmh(s: EnvSettings, fixed: Scenario | None) -> float:
     return float(RANDOM_SPEED_KMH[0])
 
 
+def step_cap(speed_kmh: float) -> float:
+    """The largest default integration step [s] at a speed [km/h]:
+    min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * V)."""
+    return min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * speed_kmh / 3.6)
+
+
 def default_dt(control_period: float, speed_kmh: float) -> float:
     """The default integration step [s] for a control period [s] and the slowest speed
-    [km/h]: the largest control_period / n <= min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * V)."""
-    cap = min(DEFAULT_MAX_DT, DEFAULT_DT_PER_SPEED * speed_kmh / 3.6)
-    return control_period / math.ceil(control_period / cap - 1e-9)
+    [km/h]: the largest control_period / n that is at most step_cap(speed_kmh)."""
+    return control_period / math.ceil(control_period / step_cap(speed_kmh) - 1e-9)
 
 
 def to_scenario(spec: Any) -> Scenario:
