@@ -287,8 +287,9 @@ def resolve(kwargs: Mapping[str, Any]) -> Resolved:
     if dt > 2.0 * cap:
         warnings.warn(
             f"dt = {dt:g} s is more than twice the largest default step for {v_min:g} km/h "
-            f"({cap:g} s): at low speed the episode metrics lose accuracy fast (wear power "
-            "+22 % at 10 km/h and 1 ms, docs/performance.md); dt=None picks the step",
+            f"({cap:g} s): episode metrics may be off by well over 1 % (at 10 km/h and 1 ms "
+            'the wear power by 22 %; docs/performance.md, "The environment\'s step"); '
+            "dt=None picks the step",
             stacklevel=3,
         )
     n_sub = int(round(cp / dt))
