@@ -145,11 +145,12 @@ def _median(rows: list[dict[str, float]]) -> dict[str, float]:
     return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
 
 
-def run(single_steps: int = 2000, vector_steps: int = 100, repeat: int = 3) -> dict[str, Any]:
+def run(single_steps: int = 6000, vector_steps: int = 100, repeat: int = 3) -> dict[str, Any]:
     """Measure and return {"single": {mode: steps/s}, "vector": {cars: car-steps/s},
     "half_cheetah": steps/s or None, "ratios": {...}} (medians of ``repeat`` interleaved rounds)
     plus "single_step_only" {mode: steps/s without resets} and "split" {name: {physics_us,
-    overhead_us}} (per step)."""
+    overhead_us}} (per step). single_steps 6000 spans about four random episodes (~1500 steps
+    each), so a round's share of resets no longer hangs on whether it holds one or two."""
     singles: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
     vectors: dict[int, list[dict[str, float]]] = {n: [] for n in BATCHES}
     hcs: list[float] = []
@@ -325,7 +326,7 @@ def low_speed_steps(
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (median)")
-    ap.add_argument("--single-steps", type=int, default=2000)
+    ap.add_argument("--single-steps", type=int, default=6000)
     ap.add_argument("--vector-steps", type=int, default=100)
     ap.add_argument(
         "--step-accuracy",
