@@ -14,8 +14,9 @@ and the environment's own overhead (observation, reward, termination, info, Pyth
 The vector environment's physics is ``core.batch.advance_many`` on contiguous chunks in a
 thread pool (it replaced a numba ``parallel=True`` kernel; docs/performance.md has the
 side-by-side comparison that decided it).
-The single-environment rates include its resets (a random scenario's track takes ~0.5 s to
-build); ``single_step_only`` excludes them.
+The single-environment rates include its resets (a random scenario's track takes ~10 ms to
+build; the track cache is emptied before each run, as training on random lines rarely meets a
+line twice); ``single_step_only`` excludes them.
 """
 
 from __future__ import annotations
@@ -83,6 +84,11 @@ CLOCK = _PhysicsClock()
 
 
 def _single(env_id: str, steps: int) -> dict[str, float]:
+    from fcirw_gym.env._engine import clear_track_cache
+
+    # Every mode runs the same random lines: without this, the modes measured after the first
+    # would find its tracks in the cache and reset ~10x faster than training on random lines.
+    clear_track_cache()
     env = gym.make(env_id)
     env.reset(seed=0)
     a = env.action_space.sample()

@@ -466,6 +466,12 @@ def crop_sections(scenario: Scenario, reach_m: float) -> Scenario:
     return scenario.replace(sections=tuple(secs))
 
 
+def clear_track_cache() -> None:
+    """Empty track_for's cache (benchmarks that must pay every track's build, as training on
+    random lines does)."""
+    _TRACKS.clear()
+
+
 def track_for(scenario: Scenario) -> Track:
     """The scenario's sampled track, from a small LRU cache (building one takes ~50 ms)."""
     key = json.dumps(

@@ -25,6 +25,7 @@ Everything is deterministic from ``seed`` through ``numpy.random.default_rng``.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from typing import Any
@@ -246,10 +247,11 @@ class Irregularity:
         flat = s.reshape(-1)
         out = [a.reshape(-1) for a in (align, align_rate, cross, cross_rate)]
         pts = np.ascontiguousarray(flat[idx])
-        for amp, ph, value, rate in ((amp_a, ph_a, out[0], out[1]), (amp_c, ph_c, out[2], out[3])):
-            v, r = _harmonic_sum(pts, omega, amp, ph)
-            value[idx] = v
-            rate[idx] = r
+        (va, ra), (vc, rc) = _two_sums(pts, omega, (amp_a, ph_a), (amp_c, ph_c))
+        out[0][idx] = va
+        out[1][idx] = ra
+        out[2][idx] = vc
+        out[3][idx] = rc
         if taper:
             w, dw = _window(flat[idx], self.start_m, end)
             for raw, rate in ((out[0], out[1]), (out[2], out[3])):
@@ -276,10 +278,33 @@ def _window(s: np.ndarray, start: float, end: float) -> tuple[np.ndarray, np.nda
     return w, dw
 
 
+#: Points from which the alignment and cross-level sums run in two threads (below, one
+#: thread's start costs more than the sum).
+PARALLEL_SUM_POINTS = 4000
+
+
+def _two_sums(pts, omega, first, second):
+    """_harmonic_sum of pts for two (amp, phase) sets: the second in a thread of its own when
+    there are many points (the kernel releases the GIL; the two sums are independent, so the
+    results are the same either way). A random scenario's reset is mostly these sums."""
+    if pts.size < PARALLEL_SUM_POINTS:
+        return _harmonic_sum(pts, omega, *first), _harmonic_sum(pts, omega, *second)
+    box: list[Any] = []
+    t = threading.Thread(target=lambda: box.append(_harmonic_sum(pts, omega, *second)))
+    t.start()
+    try:
+        a = _harmonic_sum(pts, omega, *first)
+    finally:
+        t.join()
+    if not box:  # the thread raised (its traceback was printed); compute it here to raise
+        box.append(_harmonic_sum(pts, omega, *second))
+    return a, box[0]
+
+
 # reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster: a random scenario's
 # reset is mostly this sum); the results move at the 1e-12 level of the rotation's own
 # round-off. No nnan / ninf: NaN and inf keep their IEEE meaning.
-@njit(cache=True, fastmath={"reassoc", "contract"})
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _harmonic_sum(s, omega, amp, phase):
     """sum_k amp_k cos(omega_k s + phase_k) and its d/ds at each s.
 
