@@ -296,3 +296,16 @@ def test_to_dict_round_trip_through_json():
         T.Track.from_dict({**d, "radius": 3})
     with pytest.raises(ValueError, match="section type"):
         T.section_from_dict({"type": "spiral", "length_m": 3.0})
+
+
+def test_irregularity_sums_in_two_threads_equal_the_serial_ones(monkeypatch):
+    from fcirw_gym.sim import irregularity as irr_mod
+
+    irr = Irregularity("german_high_speed_low", seed=4, start_m=5.0, end_m=900.0)
+    s = np.arange(0.0, 950.0, 0.1)
+    monkeypatch.setattr(irr_mod, "PARALLEL_SUM_POINTS", 10**9)
+    serial = irr.evaluate(s)
+    monkeypatch.setattr(irr_mod, "PARALLEL_SUM_POINTS", 1)
+    threaded = irr.evaluate(s)
+    for a, b in zip(serial, threaded, strict=True):
+        assert np.array_equal(a, b)
