@@ -45,9 +45,7 @@ POLACH_KA = 1.0
 POLACH_KS = 1.0
 
 
-# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
-# reference counting): otherwise every call does an atomic incref/decref per array argument,
-# ~10 % of a step in perf (docs/performance.md).
+# _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_interp).
 @njit(cache=True, _nrt=False)
 def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     c = math.sqrt(a * b)

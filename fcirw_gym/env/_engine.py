@@ -473,7 +473,8 @@ def clear_track_cache() -> None:
 
 
 def track_for(scenario: Scenario) -> Track:
-    """The scenario's sampled track, from a small LRU cache (building one takes ~50 ms)."""
+    """The scenario's sampled track, from a small LRU cache (building a random line's takes
+    7-17 ms)."""
     key = json.dumps(
         {"s": scenario.sections, "i": scenario.irregularity}, sort_keys=True, default=str
     )
@@ -661,24 +662,23 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
         and action.dtype.kind == "f"
     ):
         # The common case of a single environment (what its action space samples): no copies.
-        a2 = action.astype(np.float64, copy=False).reshape(1, r.n_actions)
-        out = np.empty((1, 4))
-        if not K.map_action(np.ascontiguousarray(a2), r.action_map, float(n_max), out):
-            raise ValueError(f"action contains NaN or infinity: {action.tolist()}")
-        return out[0]
-    try:
-        a = np.asarray(action)
-    except (TypeError, ValueError):
-        raise ValueError(f"action = {action!r} is not a numeric array") from None
-    if a.dtype.kind not in "biuf":
-        raise ValueError(f"action must be a real numeric array, got dtype {a.dtype}")
-    a = a.astype(np.float64)
-    shape = (r.n_actions,) if batch is None else (batch, r.n_actions)
-    if a.shape != shape:
-        if batch is None and a.size == r.n_actions and a.ndim <= 1:
-            a = a.reshape(shape)
-        else:
-            raise ValueError(f"action has shape {a.shape}; expected {shape} ({r.s.action_mode})")
+        a = action.astype(np.float64, copy=False)
+    else:
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):
+            raise ValueError(f"action = {action!r} is not a numeric array") from None
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"action must be a real numeric array, got dtype {a.dtype}")
+        a = a.astype(np.float64)
+        shape = (r.n_actions,) if batch is None else (batch, r.n_actions)
+        if a.shape != shape:
+            if batch is None and a.size == r.n_actions and a.ndim <= 1:
+                a = a.reshape(shape)
+            else:
+                raise ValueError(
+                    f"action has shape {a.shape}; expected {shape} ({r.s.action_mode})"
+                )
     a2 = a.reshape(1, r.n_actions) if batch is None else a
     out = np.empty((a2.shape[0], 4))
     # The compiled form of: clip(a, -1, 1)[..., action_map] + 1.0) * (0.5 * n_max).

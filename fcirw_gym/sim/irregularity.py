@@ -83,16 +83,20 @@ def _band_integral(psd, spectrum: str, lo: np.ndarray, hi: np.ndarray) -> np.nda
     return half * (psd(pts, spectrum) * w[None, :]).sum(axis=1)
 
 
+def _bin_edges(wavelength_min_m: float, wavelength_max_m: float) -> np.ndarray:
+    """The N_HARMONICS + 1 log-spaced edges [rad/m] of the band's wavenumber bins."""
+    lo = 2.0 * math.pi / wavelength_max_m
+    hi = 2.0 * math.pi / wavelength_min_m
+    return np.geomspace(lo, hi, N_HARMONICS + 1)
+
+
 @lru_cache(maxsize=32)
 def _bin_variances(
     spectrum: str, wavelength_min_m: float, wavelength_max_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The variance of alignment and cross-level in each of the N_HARMONICS log-spaced bins
-    (the same bins as Irregularity.harmonics; seed-independent, so computed once per band).
-    Read-only arrays: callers share them."""
-    edges = np.geomspace(
-        2.0 * math.pi / wavelength_max_m, 2.0 * math.pi / wavelength_min_m, N_HARMONICS + 1
-    )
+    """The variance of alignment [m^2] and cross-level [rad^2] in each bin of _bin_edges
+    (seed-independent, so computed once per band). Read-only arrays: callers share them."""
+    edges = _bin_edges(wavelength_min_m, wavelength_max_m)
     out = []
     for psd in (psd_alignment, psd_cross_level):
         v = _band_integral(psd, spectrum, edges[:-1], edges[1:])
@@ -202,9 +206,7 @@ class Irregularity:
         omega in rad/m, amplitudes in m and rad (already times amplitude_scale), phases in rad.
         """
         rng = np.random.default_rng(self.seed)
-        lo = 2.0 * math.pi / self.wavelength_max_m
-        hi = 2.0 * math.pi / self.wavelength_min_m
-        edges = np.geomspace(lo, hi, N_HARMONICS + 1)
+        edges = _bin_edges(self.wavelength_min_m, self.wavelength_max_m)
         a_lo, a_hi = edges[:-1], edges[1:]
         # Random wavenumber inside each bin: breaks the periodicity of a fixed frequency grid.
         omega = a_lo + (a_hi - a_lo) * rng.random(N_HARMONICS)
@@ -289,16 +291,23 @@ def _two_sums(pts, omega, first, second):
     results are the same either way). A random scenario's reset is mostly these sums."""
     if pts.size < PARALLEL_SUM_POINTS:
         return _harmonic_sum(pts, omega, *first), _harmonic_sum(pts, omega, *second)
-    box: list[Any] = []
-    t = threading.Thread(target=lambda: box.append(_harmonic_sum(pts, omega, *second)))
+    box: dict[str, Any] = {}
+
+    def run_second() -> None:
+        try:
+            box["result"] = _harmonic_sum(pts, omega, *second)
+        except BaseException as e:  # raised again in the caller's thread below
+            box["error"] = e
+
+    t = threading.Thread(target=run_second)
     t.start()
     try:
         a = _harmonic_sum(pts, omega, *first)
     finally:
         t.join()
-    if not box:  # the thread raised (its traceback was printed); compute it here to raise
-        box.append(_harmonic_sum(pts, omega, *second))
-    return a, box[0]
+    if "error" in box:
+        raise box["error"]
+    return a, box["result"]
 
 
 # reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster: a random scenario's
