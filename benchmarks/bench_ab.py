@@ -6,7 +6,8 @@ two separate modules (the rest of the package is the working tree's), builds one
 benchmark's track, and times one simulated second of each revision's exponential kernel in
 interleaved rounds, so that a change of the machine's speed hits both alike. It prints the
 medians and minima per step, their ratio B/A, and whether both end in the same state (bit for
-bit). Revisions whose kernels take different arguments cannot be compared this way.
+bit). Revisions whose kernels take different arguments cannot be compared this way. The
+revision ``worktree`` is the files on disk (uncommitted changes included).
 """
 
 from __future__ import annotations
@@ -22,20 +23,22 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+WORKTREE = "worktree"  # a revision name meaning the files as they are on disk
 
 
 def _module(rev: str, tag: str, folder: Path):
     """The revision's model.py (importing its own creep.py) as module model_<tag>."""
 
     def show(path: str) -> str:
+        if rev == WORKTREE:
+            return (REPO / path).read_text()
         return subprocess.run(
             ["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, text=True, check=True
         ).stdout
 
     creep = show("fcirw_gym/contact/creep.py")
     model = show("fcirw_gym/core/model.py").replace(
-        "from fcirw_gym.contact.creep import creep_force_nb",
-        f"from creep_{tag} import creep_force_nb",
+        "from fcirw_gym.contact.creep import", f"from creep_{tag} import"
     )
     (folder / f"creep_{tag}.py").write_text(creep)
     (folder / f"model_{tag}.py").write_text(model)

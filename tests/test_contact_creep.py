@@ -11,9 +11,11 @@ from fcirw_gym.contact import (
     LAW_FASTSIM,
     LAW_IDS,
     LAW_LINEAR,
+    creep_force_ks,
     creep_force_nb,
     creep_forces,
     kalker_coefficients,
+    polach_spin_factor,
 )
 
 A, B, Q, MU, G = 6.0e-3, 4.0e-3, 80e3, 0.3, 8.0e10
@@ -100,6 +102,21 @@ def _from_compiled(law):
     return creep_force_nb(
         law, 1e-3, 0.0, 0.0, 6e-3, 4e-3, 8e4, 0.3, 8e10, 4.5, 4.0, 1.6, 1.0, 20, 20
     )
+
+
+@pytest.mark.parametrize("law", sorted(LAW_IDS))
+def test_given_spin_factor_equals_the_computed_one(law):
+    """creep_force_ks (the spin factor given, as the vehicle code takes it from the contact
+    table) equals creep_force_nb (the factor computed from a/b) bit for bit; only Polach uses
+    the factor."""
+    lid = LAW_IDS[law]
+    for xx, xy, sp in ((1e-3, -2e-3, 0.1), (-4e-3, 1e-3, -0.5), (0.0, 0.0, 0.3)):
+        ref = creep_force_nb(lid, xx, xy, sp, A, B, Q, MU, G, *K, 8, 8)
+        ks = polach_spin_factor(A / B)
+        assert creep_force_ks(lid, xx, xy, sp, A, B, Q, MU, G, *K, ks, 8, 8) == ref
+        other = creep_force_ks(lid, xx, xy, sp, A, B, Q, MU, G, *K, 2.0 * ks, 8, 8)
+        assert (other != ref) == (law == "polach" and sp != 0.0)
+    assert polach_spin_factor(A / B) == pytest.approx(1.0 + 6.3 * (1.0 - math.exp(-1.5)))
 
 
 def test_callable_from_njit():

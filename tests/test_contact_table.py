@@ -15,6 +15,7 @@ from fcirw_gym.contact import (
     C11_L,
     DELTA_L,
     DELTA_R,
+    KS_L,
     N_COLUMNS,
     R_L,
     R_R,
@@ -25,6 +26,7 @@ from fcirw_gym.contact import (
     equivalent_conicity,
     kalker_coefficients,
     make_table,
+    polach_spin_factor,
     profile_table,
     read_profile_file,
     s1002_profile,
@@ -33,7 +35,7 @@ from fcirw_gym.contact import (
 )
 
 # Column pairs that swap under the mirror y -> -y (YC also changes sign, ROLL changes sign).
-PAIRS = [(0, 1), (2, 3), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18)]
+PAIRS = [(0, 1), (2, 3), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20)]
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +69,22 @@ def _row(values, y_min, dy, y):
     out = np.empty(values.shape[1])
     table_row(values, y_min, dy, y, out)
     return out
+
+
+@pytest.mark.parametrize("which", ["conical", "s1002"])
+def test_spin_factor_columns_follow_the_ellipse_shape(which, s1002):
+    """Polach's spin factor is tabulated (the vehicle code interpolates it instead of calling
+    exp): at the grid points it is 1 + 6.3 (1 - exp(-a/b)) of the row's own a/b to rounding;
+    between them the interpolated factor stays within 0.1 % of the factor of the interpolated
+    semi-axes (0.078 % worst on S1002/UIC60 at 0.05 mm spacing, near |y| = 0.5 mm)."""
+    t = conical_table() if which == "conical" else s1002
+    v = t.values
+    for side in (0, 1):
+        ab = v[:, A_COEF_L + side] / v[:, B_COEF_L + side]
+        np.testing.assert_allclose(v[:, KS_L + side], 1.0 + 6.3 * (1.0 - np.exp(-ab)), rtol=1e-14)
+        mid = 0.5 * (v[1:] + v[:-1])
+        exact = [polach_spin_factor(a / b) for a, b in mid[:, [A_COEF_L + side, B_COEF_L + side]]]
+        np.testing.assert_allclose(mid[:, KS_L + side], exact, rtol=1e-3)
 
 
 def test_table_row_interpolates_and_clamps():

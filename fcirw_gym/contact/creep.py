@@ -77,7 +77,18 @@ def _shen_hedrick_elkins(
 
 
 @njit(cache=True, _nrt=False)
-def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33):
+def polach_spin_factor(a_over_b):
+    """Polach's (1999) spin factor k_S = 1 + 6.3 (1 - exp(-a/b)) of the lateral spin force (-).
+
+    It depends on the ellipse's shape only, so the contact table carries it as a column
+    (``table.KS_L``, ``KS_R``) and the vehicle code interpolates it instead of calling exp
+    eight times per evaluation.
+    """
+    return 1.0 + 6.3 * (1.0 - math.exp(-a_over_b))
+
+
+@njit(cache=True, _nrt=False)
+def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
     mun = mu * normal_load
     if mun <= 0.0:
         return 0.0, 0.0, 0.0
@@ -97,8 +108,7 @@ def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c2
     ep = math.pi * shear_modulus * a * b * cj * sc / (4.0 * mun)
     ka = POLACH_KA * ep
     f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + math.atan(POLACH_KS * ep))
-    # Spin part of the lateral force.
-    ks = 1.0 + 6.3 * (1.0 - math.exp(-a / b))
+    # Spin part of the lateral force; ks = polach_spin_factor(a / b).
     epm = 8.0 * b * math.sqrt(a * b) * shear_modulus * c23 * abs(syc) / (3.0 * ks * mun)
     de = (epm * epm - 1.0) / (epm * epm + 1.0)
     t = 1.0 - de * de  # in [0, 1]: t ** 1.5 as t * sqrt(t), a tenth of pow's cost
@@ -189,6 +199,46 @@ def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c
 
 
 @njit(cache=True, _nrt=False)
+def creep_force_ks(
+    law,
+    xi_x,
+    xi_y,
+    spin,
+    a,
+    b,
+    normal_load,
+    mu,
+    shear_modulus,
+    c11,
+    c22,
+    c23,
+    c33,
+    spin_factor,
+    fastsim_nx,
+    fastsim_ny,
+):
+    """creep_force_nb with Polach's spin factor k_S given (``polach_spin_factor(a / b)``, e.g.
+    from the contact table; only the Polach law uses it)."""
+    if not (normal_load > 0.0 and a > 0.0 and b > 0.0):
+        return 0.0, 0.0, 0.0
+    if law == LAW_SHEN_HEDRICK_ELKINS:
+        return _shen_hedrick_elkins(
+            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33
+        )
+    if law == LAW_POLACH:
+        return _polach(
+            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+            spin_factor,
+        )  # fmt: skip
+    if law == LAW_FASTSIM:
+        return _fastsim(
+            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23,
+            fastsim_nx, fastsim_ny,
+        )  # fmt: skip
+    return _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33)
+
+
+@njit(cache=True, _nrt=False)
 def creep_force_nb(
     law,
     xi_x,
@@ -211,31 +261,11 @@ def creep_force_nb(
     law: LAW_LINEAR, LAW_SHEN_HEDRICK_ELKINS, LAW_POLACH or LAW_FASTSIM (an unknown id falls
     back to linear: numba cannot raise cheaply; the Python wrapper validates).
     """
-    if not (normal_load > 0.0 and a > 0.0 and b > 0.0):
-        return 0.0, 0.0, 0.0
-    if law == LAW_SHEN_HEDRICK_ELKINS:
-        return _shen_hedrick_elkins(
-            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33
-        )
-    if law == LAW_POLACH:
-        return _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33)
-    if law == LAW_FASTSIM:
-        return _fastsim(
-            xi_x,
-            xi_y,
-            spin,
-            a,
-            b,
-            normal_load,
-            mu,
-            shear_modulus,
-            c11,
-            c22,
-            c23,
-            fastsim_nx,
-            fastsim_ny,
-        )
-    return _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33)
+    ks = polach_spin_factor(a / b) if law == LAW_POLACH and a > 0.0 and b > 0.0 else 1.0
+    return creep_force_ks(
+        law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks,
+        fastsim_nx, fastsim_ny,
+    )  # fmt: skip
 
 
 def _finite(name: str, v) -> float:

@@ -13,18 +13,6 @@ from . import geometry as geo
 from .hertz import POISSON_STEEL, YOUNG_MODULUS_STEEL
 from .profiles import BUILTIN_RAILS, BUILTIN_WHEELS, Profile, read_profile_file
 from .table import (
-    A_COEF_L,
-    A_COEF_R,
-    B_COEF_L,
-    B_COEF_R,
-    C11_L,
-    C11_R,
-    C22_L,
-    C22_R,
-    C23_L,
-    C23_R,
-    C33_L,
-    C33_R,
     DELTA_L,
     DELTA_R,
     N_COLUMNS,
@@ -37,6 +25,7 @@ from .table import (
     conical_table,
     fill_elastic_columns,
     hash_inputs,
+    shape_columns,
 )
 
 #: Bump when the table algorithm changes, so old cache files are not reused.
@@ -234,24 +223,21 @@ def _build(wp: Profile, rp: Profile, st: dict) -> dict:
 
 def _table_from_arrays(name, key, d, st, young_modulus, poisson) -> ContactTable:
     y = np.asarray(d["y"])
-    raw = np.array(d["raw"], dtype=np.float64)
+    raw = np.zeros((y.size, N_COLUMNS))
+    # The elastic columns are recomputed here, so a stored table may have fewer of them (one
+    # written before the spin-factor columns were added): the geometry is all it must hold.
+    stored = np.asarray(d["raw"], dtype=np.float64)
+    raw[:, : min(N_COLUMNS, stored.shape[1])] = stored[:, :N_COLUMNS]
     curv = np.array(d["curv"], dtype=np.float64)
     fill_elastic_columns(raw, curv, young_modulus, poisson)
     dy = float(st["dy"])
     tw = float(st["tw"])
     vals = smooth_columns(raw, dy, tw)
-    # Kalker columns from the smoothed a/b (consistent with the smoothed semi-axes).
-    from .kalker import _LN_AB, KALKER_TABLE, kalker_coefficients_nb
-
+    # The shape's columns from the smoothed a/b (consistent with the smoothed semi-axes).
     ck = np.empty(4)
     for i in range(vals.shape[0]):
-        for ca, cb, cols in (
-            (A_COEF_L, B_COEF_L, (C11_L, C22_L, C23_L, C33_L)),
-            (A_COEF_R, B_COEF_R, (C11_R, C22_R, C23_R, C33_R)),
-        ):
-            kalker_coefficients_nb(vals[i, ca] / vals[i, cb], poisson, KALKER_TABLE, _LN_AB, ck)
-            for j in range(4):
-                vals[i, cols[j]] = ck[j]
+        for side in range(2):
+            shape_columns(vals, i, side, poisson, ck)
     i0 = int(np.argmin(np.abs(y)))
     b0 = 0.5 * (raw[i0, YC_L] - raw[i0, YC_R])
     return ContactTable(

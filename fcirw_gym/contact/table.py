@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .creep import polach_spin_factor
 from .hertz import POISSON_STEEL, SHEAR_MODULUS_STEEL, YOUNG_MODULUS_STEEL, hertz_coefficients
 from .kalker import _LN_AB, KALKER_TABLE, kalker_coefficients_nb
 
@@ -30,7 +31,8 @@ ROLL = 6  # wheelset roll angle relative to the track plane, rad, positive lifts
 A_COEF_L, A_COEF_R = 7, 8  # Hertz longitudinal semi-axis per cube root of load, m N^-1/3
 B_COEF_L, B_COEF_R = 9, 10  # Hertz lateral semi-axis per cube root of load, m N^-1/3
 C11_L, C11_R, C22_L, C22_R, C23_L, C23_R, C33_L, C33_R = 11, 12, 13, 14, 15, 16, 17, 18
-N_COLUMNS = 19
+KS_L, KS_R = 19, 20  # Polach's spin factor 1 + 6.3 (1 - exp(-a/b)) of the ellipse's shape, -
+N_COLUMNS = 21
 
 COLUMN_NAMES = (
     "r_l",
@@ -52,6 +54,8 @@ COLUMN_NAMES = (
     "c23_r",
     "c33_l",
     "c33_r",
+    "ks_l",
+    "ks_r",
 )
 
 
@@ -136,26 +140,31 @@ def hash_inputs(*parts) -> str:
 def fill_elastic_columns(
     tab: np.ndarray, curv: np.ndarray, young_modulus: float, poisson: float
 ) -> None:
-    """Fill the Hertz and Kalker columns of tab from curvature sums curv (n, 4) in place.
+    """Fill the Hertz, Kalker and spin-factor columns of tab from curvature sums curv (n, 4)
+    in place.
 
-    a/b from Hertz does not depend on the load, so the Kalker coefficients can be tabulated.
+    a/b from Hertz does not depend on the load, so the Kalker coefficients and Polach's spin
+    factor can be tabulated.
     """
     ck = np.empty(4)
     for i in range(tab.shape[0]):
-        for side, (ca, cb, cols) in enumerate(
-            (
-                (A_COEF_L, B_COEF_L, (C11_L, C22_L, C23_L, C33_L)),
-                (A_COEF_R, B_COEF_R, (C11_R, C22_R, C23_R, C33_R)),
-            )
-        ):
+        for side in range(2):
             a, b = hertz_coefficients(
                 float(curv[i, 2 * side]), float(curv[i, 2 * side + 1]), young_modulus, poisson
             )
-            tab[i, ca] = a
-            tab[i, cb] = b
-            kalker_coefficients_nb(a / b, poisson, KALKER_TABLE, _LN_AB, ck)
-            for j in range(4):
-                tab[i, cols[j]] = ck[j]
+            tab[i, A_COEF_L + side] = a
+            tab[i, B_COEF_L + side] = b
+            shape_columns(tab, i, side, poisson, ck)
+
+
+def shape_columns(tab: np.ndarray, i: int, side: int, poisson: float, ck: np.ndarray) -> None:
+    """Row i's columns that follow from the ellipse's shape a/b (A_COEF / B_COEF) on one side
+    (0 left, 1 right): Kalker's C11..C33 and Polach's spin factor. ck: scratch (4,)."""
+    ab = tab[i, A_COEF_L + side] / tab[i, B_COEF_L + side]
+    kalker_coefficients_nb(ab, poisson, KALKER_TABLE, _LN_AB, ck)
+    for j, col in enumerate((C11_L, C22_L, C23_L, C33_L)):
+        tab[i, col + side] = ck[j]
+    tab[i, KS_L + side] = polach_spin_factor(ab)
 
 
 def conical_table(
@@ -270,6 +279,8 @@ __all__ = [
     "C23_R",
     "C33_L",
     "C33_R",
+    "KS_L",
+    "KS_R",
     "N_COLUMNS",
     "COLUMN_NAMES",
     "ContactTable",

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from fcirw_gym.contact.creep import creep_force_nb
+from fcirw_gym.contact.creep import creep_force_ks
 from fcirw_gym.contact.table import (
     A_COEF_L,
     B_COEF_L,
@@ -25,6 +25,7 @@ from fcirw_gym.contact.table import (
     C23_L,
     C33_L,
     DELTA_L,
+    KS_L,
     N_COLUMNS,
     R_L,
     ROLL,
@@ -500,10 +501,10 @@ def rhs(
             xi_y = vy_rel * inv_v * inv_cos - p_w * cosd
             spin = (psi_abs_rate * cosd - sgn * om * sind) * inv_v
             if n_load > 0.0:
-                tx, ty, mz = creep_force_nb(
+                tx, ty, mz = creep_force_ks(
                     law, xi_x, xi_y, spin, a, bb, n_load, mu, G,
                     crow[C11_L + side], crow[C22_L + side], crow[C23_L + side],
-                    crow[C33_L + side], nx, ny,
+                    crow[C33_L + side], crow[KS_L + side], nx, ny,
                 )  # fmt: skip
             else:
                 tx, ty, mz = 0.0, 0.0, 0.0
