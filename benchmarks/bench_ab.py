@@ -53,6 +53,13 @@ def main() -> None:
     ap.add_argument("--law", default="polach")
     ap.add_argument("--dt", type=float, default=2e-3)
     ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument(
+        "--period",
+        type=int,
+        default=0,
+        help="steps per call, each call followed by outputs() as the environments and "
+        "simulate() run (0: the whole second in one call, no outputs)",
+    )
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
     from benchmarks.bench_sim import SIM_SPEED, _track, _vehicle
@@ -68,13 +75,21 @@ def main() -> None:
         tab = veh.table
         n = int(round(1.0 / args.dt))
 
+        outs = (np.empty_like(sim.wheel_out), np.empty_like(sim.ws_out),
+                np.empty_like(sim.body_out))  # fmt: skip
+
         def run(M) -> tuple[float, np.ndarray]:
             kernel = getattr(M, "advance_etdrk4", None) or M.advance_ws
             x = sim.x.copy()
             ws = M.new_workspace()
+            common = (sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, trk.s0, trk.ds)
             t = time.perf_counter()
-            kernel(x, sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, trk.s0,
-                   trk.ds, args.dt, n, veh.y_limit, ws)  # fmt: skip
+            if args.period <= 0:
+                kernel(x, *common, args.dt, n, veh.y_limit, ws)
+            else:
+                for _ in range(n // args.period):
+                    kernel(x, *common, args.dt, args.period, veh.y_limit, ws)
+                    M.outputs(x, *common, *outs, ws)
             return time.perf_counter() - t, x
 
         for M in mods.values():  # compile
@@ -85,7 +100,8 @@ def main() -> None:
                 times[tag].append(run(M)[0] / n * 1e6)
         same = np.array_equal(run(mods["a"])[1], run(mods["b"])[1])
     a, b = np.array(times["a"]), np.array(times["b"])
-    print(f"{args.kind}, {args.law}, dt {args.dt * 1e3:g} ms, {args.rounds} interleaved rounds:")
+    cut = f", calls of {args.period} steps + outputs" if args.period > 0 else ""
+    print(f"{args.kind}, {args.law}, dt {args.dt * 1e3:g} ms{cut}, {args.rounds} rounds:")
     print(f"  A {args.rev_a}: median {np.median(a):.2f} us/step (min {a.min():.2f})")
     print(f"  B {args.rev_b}: median {np.median(b):.2f} us/step (min {b.min():.2f})")
     print(f"  B/A: median {np.median(b) / np.median(a):.3f}, min {b.min() / a.min():.3f}; "

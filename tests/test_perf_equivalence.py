@@ -60,3 +60,55 @@ def test_derivative_equals_outputs_derivative(track):
     d2 = M.workspace_part(ws, "stages")[0]
     assert np.all(np.isfinite(d1))
     assert _close(d1, d2) <= RTOL
+
+
+def _periods(sim, cmds, forget):
+    """Control periods as the environments run them: new commands, advance, outputs. forget:
+    make each advance recompute its first derivative (the plain path)."""
+    hdr = M.workspace_part(sim._ws, "hdr")
+    for cmd in cmds:
+        sim.set_inputs(cmd)
+        if forget:
+            hdr[2] = 0.0
+        assert sim.advance(10)[0] == 0
+        sim.compute_outputs()
+    return sim.x.copy(), sim.wheel_out.copy()
+
+
+@pytest.mark.parametrize("kind", ["rigid", "irw", "fcirw"])
+def test_first_stage_reuse_of_the_outputs_derivative_is_exact(kind, track):
+    """advance_etdrk4 takes its first stage's derivative from outputs() when only the
+    normal-force commands changed since: the same numbers bit for bit as computing it."""
+    veh = _vehicle(kind)
+    rng = np.random.default_rng(5)
+    cmds = rng.uniform(0.0, veh.params[M.P_N_MAX], (30, 4))
+    a = Simulation(veh, track, speed=50.0)
+    b = Simulation(veh, track, speed=50.0)
+    xa, wa = _periods(a, cmds, forget=False)
+    xb, wb = _periods(b, cmds, forget=True)
+    assert np.array_equal(xa, xb) and np.array_equal(wa, wb)
+    assert M.workspace_part(a._ws, "hdr")[2] == 1.0  # outputs() left its derivative
+
+
+@pytest.mark.parametrize("change", ["state", "accel", "params"])
+def test_first_stage_reuse_is_refused_after_a_change(change, track):
+    """A changed state, acceleration input or parameter after outputs() makes the next advance
+    recompute its first derivative: the result equals the plain path's, not a stale one."""
+    veh = _vehicle("fcirw")
+    runs = []
+    for forget in (False, True):
+        sim = Simulation(veh, track, speed=50.0)
+        sim.advance(50)
+        sim.compute_outputs()
+        if change == "state":
+            sim.x[M.WS0] += 1e-4
+        elif change == "accel":
+            sim.set_inputs(sim.u[:4].copy(), accel=0.5)
+        else:
+            sim.params = sim.params.copy()
+            sim.params[M.P_KPY] *= 1.5
+        if forget:
+            M.workspace_part(sim._ws, "hdr")[2] = 0.0
+        sim.advance(20)
+        runs.append(sim.x.copy())
+    assert np.array_equal(runs[0], runs[1])

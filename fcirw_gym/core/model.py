@@ -325,6 +325,16 @@ def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, i_wheel, i_aux, r_d, r_fw,
     return f_l, f_r
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _actuator_rate(x, u, P, i):
+    """d/dt of wheelset i's friction-pair normal force [N/s]: the command bounded to
+    [0, N_max], a first-order lag, the rate limit. The only part of rhs that depends on the
+    normal-force commands (advance_etdrk4 relies on that to reuse outputs()' derivative)."""
+    cmd = min(P[P_N_MAX], max(0.0, u[U_NORMAL_CMD0 + i]))
+    rate = (cmd - x[NORMAL0 + i]) / P[P_ACT_TAU]
+    return min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
+
+
 @njit(cache=True, _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
@@ -593,10 +603,7 @@ def rhs(
         fric_power = abs(f_l * slip_l) + abs(f_r * slip_r)
         fric_total += fric_power
 
-        # ---- actuator: bounded command, first-order lag, rate limit ----------------------
-        cmd = min(P[P_N_MAX], max(0.0, u[U_NORMAL_CMD0 + i]))
-        rate = (cmd - x[NORMAL0 + i]) / P[P_ACT_TAU]
-        dx[NORMAL0 + i] = min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
+        dx[NORMAL0 + i] = _actuator_rate(x, u, P, i)
 
         if want_outputs:
             ws_out[i, S_Y_REL] = y_rel
@@ -821,8 +828,11 @@ N_MODES = 5
 # Three arrays, not one per part: every array of a call costs ~0.1 us to pass from Python, and
 # the scratch is kept here because allocating ~25 small arrays cost ~4 us per call.
 # The float array's parts in order, (name, shape): the integrator's state, then its scratch.
+N_AT = N_STATE + N_INPUTS + N_PARAMS + 6
 WS_FLOAT_PARTS = (
-    ("hdr", (2,)),  # [1.0 once initialised, the step h it was built for]; zero: start afresh
+    # [1.0 once initialised, the step h it was built for, 1.0 while "stages"[0] holds dx/dt at
+    # the point saved in "at" (outputs() leaves it there)]; zero: start afresh
+    ("hdr", (3,)),
     ("held", (4, 3)),  # each block's (mode, f11 left, f11 right) when last built
     ("held_lat", (4,)),  # the lateral rates when last set
     ("T", (4, 4, 4)),  # slots -> modal coordinates, per wheelset
@@ -835,6 +845,7 @@ WS_FLOAT_PARTS = (
     ("on_l", (N_MODES, 2)),  # left wheel's creep acts on cluster j
     ("on_r", (N_MODES, 2)),
     ("n_cl", (N_MODES,)),  # clusters per mode (as floats)
+    ("at", (N_AT,)),  # outputs()' point: x, u, P, (cy0, cdy, ts0, tds, table rows, track rows)
     # scratch:
     ("stages", (8, N_STATE)),  # k1..k4, the stage states xa, xb, xc, the step's start
     ("wo", (8, N_WHEEL_OUT)),  # rhs's outputs (unused while stepping)
@@ -863,8 +874,8 @@ WS_SHAPES = (
 )
 WS_DTYPES = (np.float64, np.int64, np.bool_)
 (_O_HDR, _O_HELD, _O_HELD_LAT, _O_T, _O_TI, _O_DIAG, _O_BLK, _O_A, _O_AI, _O_INERTIA, _O_ON_L,
- _O_ON_R, _O_NCL, _O_STAGES, _O_WO, _O_SO, _O_BO, _O_ROWS, _O_SS, _O_CROW, _O_GEN, _O_TR, _O_S,
- _O_Q, _O_LAM, _O_MSQ, _O_W) = (WS_OFFSETS[n] for n, _ in WS_FLOAT_PARTS)  # fmt: skip
+ _O_ON_R, _O_NCL, _O_AT, _O_STAGES, _O_WO, _O_SO, _O_BO, _O_ROWS, _O_SS, _O_CROW, _O_GEN, _O_TR,
+ _O_S, _O_Q, _O_LAM, _O_MSQ, _O_W) = (WS_OFFSETS[n] for n, _ in WS_FLOAT_PARTS)  # fmt: skip
 
 
 def new_workspace(n_cars: int | None = None) -> tuple[np.ndarray, ...]:
@@ -884,11 +895,11 @@ def workspace_part(ws: tuple[np.ndarray, ...], name: str) -> np.ndarray:
 
 def reset_workspace(ws: tuple[np.ndarray, ...], car: int | None = None) -> None:
     """Make the next call with ws (or with car's row of a batch's) start afresh: after a reset
-    of the car's state or a change of its parameters."""
+    of the car's state, its parameters, its track or its contact table."""
     if car is None:
-        ws[0][_O_HDR : _O_HDR + 2] = 0.0
+        ws[0][_O_HDR : _O_HDR + 3] = 0.0
     else:
-        ws[0][car, _O_HDR : _O_HDR + 2] = 0.0
+        ws[0][car, _O_HDR : _O_HDR + 3] = 0.0
 
 
 REFRESH_TOL = 0.1  # relative change of a wheel's f11 that rebuilds its block (_linear_part)
@@ -1213,7 +1224,7 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
     # where the formulas reduce to RK4's.
     # The workspace's views (WS_FLOAT_PARTS; compile-time offsets and shapes).
     sc, isc, flags = ws
-    hdr = sc[_O_HDR : _O_HDR + 2]
+    hdr = sc[_O_HDR : _O_HDR + 3]
     held = sc[_O_HELD : _O_HELD + 12].reshape((4, 3))
     held_lat = sc[_O_HELD_LAT : _O_HELD_LAT + 4]
     T = sc[_O_T : _O_T + 64].reshape((4, 4, 4))
@@ -1272,10 +1283,23 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         hdr[1] = h
     for m in range(N_MODES):
         n_cl[m] = int(n_cl_f[m])
+    # The first stage's derivative is what outputs() computed at the end of the previous call
+    # (k1 is its scratch row) when nothing but the normal-force commands changed since: one rhs
+    # call less per control period. rhs's scratch gen then also holds that call's linear-part
+    # inputs, as a fresh call would leave them.
+    reuse = hdr[2] == 1.0 and _at_point(
+        sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
+    )
+    if n_steps > 0:
+        hdr[2] = 0.0
     for step in range(n_steps):
         for k in range(n):
             x_prev[k] = x[k]
-        rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen)
+        if step == 0 and reuse:
+            for i in range(4):
+                k1[NORMAL0 + i] = _actuator_rate(x, u, P, i)
+        else:
+            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen)
         _linear_part(
             P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
             held_lat, fresh_lat,
@@ -1328,7 +1352,8 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
     """Fill the output arrays at state x (wheel (8, N_WHEEL_OUT), wheelset (4, N_WS_OUT),
     bodies (3, N_BODY_OUT): car, bogie 0, bogie 1), with ws's scratch (a workspace of
     ``new_workspace()``; its integrator state is left alone). dx/dt at x is left in the
-    workspace part "stages"[0]."""
+    workspace part "stages"[0], and the point it was computed at is saved for advance_etdrk4's
+    first stage (see there)."""
     if x.shape[0] != N_STATE:  # dx is a scratch row of N_STATE values
         raise ValueError("outputs: x must hold N_STATE values")
     sc = ws[0]
@@ -1340,6 +1365,35 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
     with_outputs = x.shape[0] > 0  # a runtime True: see nout in advance_ws
     rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, with_outputs,
         rows, ss, crow, gen)  # fmt: skip
+    at = sc[_O_AT : _O_AT + N_AT]
+    for k in range(N_STATE):
+        at[k] = x[k]
+    for k in range(N_INPUTS):
+        at[N_STATE + k] = u[k]
+    for k in range(N_PARAMS):
+        at[N_STATE + N_INPUTS + k] = P[k]
+    o = N_STATE + N_INPUTS + N_PARAMS
+    at[o], at[o + 1], at[o + 2], at[o + 3] = cy0, cdy, ts0, tds
+    at[o + 4], at[o + 5] = ctab.shape[0], trk.shape[0]
+    sc[_O_HDR + 2] = 1.0
+
+
+@njit(cache=True, _nrt=False)
+def _at_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
+    """Whether outputs() saved exactly this point in at (x, the acceleration input, P, the
+    tables' grids; the normal-force commands may differ: only _actuator_rate reads them).
+    The tables' contents are not compared: a new track or table means reset_workspace."""
+    for k in range(N_STATE):
+        if at[k] != x[k]:
+            return False
+    if at[N_STATE + U_ACCEL] != u[U_ACCEL]:
+        return False
+    for k in range(N_PARAMS):
+        if at[N_STATE + N_INPUTS + k] != P[k]:
+            return False
+    o = N_STATE + N_INPUTS + N_PARAMS
+    return (at[o] == cy0 and at[o + 1] == cdy and at[o + 2] == ts0 and at[o + 3] == tds
+            and at[o + 4] == n_ctab and at[o + 5] == n_trk)  # fmt: skip
 
 
 @njit(cache=True)
