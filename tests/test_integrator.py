@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fcirw_gym.contact.table import N_COLUMNS
 from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
 from fcirw_gym.sim.analysis import linearise
@@ -94,7 +95,7 @@ def test_linear_part_matches_the_stiffest_modes_of_the_linearised_car(kind):
     M.rhs(
         x, np.zeros(M.N_INPUTS), veh.params, tab.values, tab.y_min, tab.dy, trk.values, trk.s0,
         trk.ds, dx, np.empty((8, 13)), np.empty((4, 16)), np.empty((3, 5)), False,
-        np.empty((7, L.N_TRACK_COLUMNS)), np.empty(7), np.empty(19), gen,
+        np.empty((7, L.N_TRACK_COLUMNS)), np.full(7, np.nan), np.empty(N_COLUMNS), gen,
     )  # fmt: skip
     c = np.zeros(L.N_STATE)
     cb = np.zeros(16)

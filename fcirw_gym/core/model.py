@@ -345,7 +345,9 @@ def rhs(
     x: state (layout.N_STATE); u: inputs (N_INPUTS); P: parameters (N_PARAMS); ctab: contact
     table values (contact.table layout) on a uniform grid from cy0 step cdy [m]; trk: track
     table (layout track columns) from ts0 step tds [m]. Scratch arrays avoid allocation:
-    scratch_rows (7, N_TRACK_COLUMNS), scratch_s (7,), crow (N_COLUMNS,), gen (GEN_SIZE,).
+    scratch_rows (7, N_TRACK_COLUMNS), scratch_s (7,), crow (N_COLUMNS,), gen (GEN_SIZE,);
+    scratch_rows is reused while x's position equals scratch_s[0], so a caller whose track,
+    table grid or parameters may have changed since the last call sets scratch_s[0] = NaN.
     """
     V = x[SPEED]
     Vc = max(V, MIN_SPEED)
@@ -354,15 +356,18 @@ def rhs(
     Lh = P[P_HALF_BOGIE_DIST]
     ah = P[P_HALF_AXLE_BASE]
     r0 = P[P_R0]
-    # Track at car (0), bogies (1, 2) and wheelsets (3..6).
-    scratch_s[0] = s
-    scratch_s[1] = s + Lh
-    scratch_s[2] = s - Lh
-    scratch_s[3] = s + Lh + ah
-    scratch_s[4] = s + Lh - ah
-    scratch_s[5] = s - Lh + ah
-    scratch_s[6] = s - Lh - ah
-    _track_rows(trk, ts0, tds, scratch_s, scratch_rows)
+    # Track at car (0), bogies (1, 2) and wheelsets (3..6). The rows are kept when s is the
+    # one they were interpolated at (ETDRK4's stages b and c share it at constant speed); a
+    # caller starting with another track sets scratch_s[0] = NaN first.
+    if not scratch_s[0] == s:
+        scratch_s[0] = s
+        scratch_s[1] = s + Lh
+        scratch_s[2] = s - Lh
+        scratch_s[3] = s + Lh + ah
+        scratch_s[4] = s + Lh - ah
+        scratch_s[5] = s - Lh + ah
+        scratch_s[6] = s - Lh - ah
+        _track_rows(trk, ts0, tds, scratch_s, scratch_rows)
     T = scratch_rows
     accel = u[U_ACCEL]
     if V <= MIN_SPEED and accel < 0.0:
@@ -1145,7 +1150,8 @@ def _step_scratch(n):
     return (
         np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
         np.empty(n), np.empty(n), np.empty((8, 13)), np.empty((4, 16)), np.empty((3, 5)),
-        np.empty((7, N_TRACK_COLUMNS)), np.empty(7), np.empty(N_COLUMNS), np.empty(GEN_SIZE),
+        np.empty((7, N_TRACK_COLUMNS)), np.full(7, np.nan), np.empty(N_COLUMNS),
+        np.empty(GEN_SIZE),
     )  # fmt: skip
 
 
@@ -1283,6 +1289,7 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         hdr[1] = h
     for m in range(N_MODES):
         n_cl[m] = int(n_cl_f[m])
+    ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
     # The first stage's derivative is what outputs() computed at the end of the previous call
     # (k1 is its scratch row) when nothing but the normal-force commands changed since: one rhs
     # call less per control period. rhs's scratch gen then also holds that call's linear-part
@@ -1363,6 +1370,7 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
     crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
     gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
     with_outputs = x.shape[0] > 0  # a runtime True: see nout in advance_ws
+    ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
     rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, with_outputs,
         rows, ss, crow, gen)  # fmt: skip
     at = sc[_O_AT : _O_AT + N_AT]
@@ -1404,7 +1412,7 @@ def derivative(x, u, P, ctab, cy0, cdy, trk, ts0, tds):
     so = np.empty((4, 16))
     bo = np.empty((3, 5))
     rows = np.empty((7, N_TRACK_COLUMNS))
-    ss = np.empty(7)
+    ss = np.full(7, np.nan)
     crow = np.empty(N_COLUMNS)
     gen = np.empty(GEN_SIZE)
     nout = x.shape[0] < 0  # a runtime False: see advance_ws
