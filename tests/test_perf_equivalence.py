@@ -9,6 +9,7 @@ bit-identical). No test here measures time.
 import numpy as np
 import pytest
 
+from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
 from fcirw_gym.sim.runner import Simulation
 from fcirw_gym.sim.track import Irregularity, Straight, build_track
@@ -112,3 +113,62 @@ def test_first_stage_reuse_is_refused_after_a_change(change, track):
         sim.advance(20)
         runs.append(sim.x.copy())
     assert np.array_equal(runs[0], runs[1])
+
+
+def _reference_run(veh, track, v_of_t, cmds, x0, dt, n_out, n_sub):
+    """simulate()'s loop written with Simulation's public steps (set_inputs, advance,
+    compute_outputs) and copies: what its leaner loop must reproduce."""
+    sim = Simulation(veh, track, v_of_t(0.0), dt=dt, initial_state=x0)
+    if x0 is None:
+        sim.x[M.NORMAL0 : M.NORMAL0 + 4] = cmds[0]
+    out_dt = n_sub * sim.dt
+    ts, xs, wheels = [], [], []
+
+    def record():
+        sim.compute_outputs()
+        ts.append(sim.t)
+        xs.append(sim.x.copy())
+        wheels.append(sim.wheel_out.copy())
+
+    sim.set_inputs(cmds[0])
+    record()
+    for k in range(n_out):
+        accel = (v_of_t(sim.t + out_dt) - sim.x[L.SPEED]) / out_dt
+        sim.set_inputs(cmds[k], accel)
+        status, _ = sim.advance(n_sub)
+        record()
+        if status != 0:
+            break
+    return np.array(ts), np.array(xs), np.array(wheels)
+
+
+@pytest.mark.parametrize("case", ["constant", "speed_profile", "schedule", "derails"])
+def test_simulate_loop_equals_the_simulation_steps(case, track):
+    """simulate() calls the core's kernels itself, writing the outputs into its records: the
+    same records, bit for bit, as the Simulation's own steps, also for a run that ends early
+    by derailment."""
+    from fcirw_gym.sim.runner import simulate
+
+    veh = _vehicle("fcirw")
+    n_out, dt = 100, 1e-3
+    cmds = np.broadcast_to(veh.default_normal_force(), (n_out, 4)).copy()
+    x0 = None
+    kw: dict = {}
+    v_of_t = lambda t: 50.0  # noqa: E731
+    speed: object = 50.0
+    if case == "speed_profile":
+        speed = (np.array([0.0, 1.0]), np.array([45.0, 55.0]))
+        v_of_t = lambda t: float(np.interp(t, [0.0, 1.0], [45.0, 55.0]))  # noqa: E731
+    elif case == "schedule":
+        cmds = np.random.default_rng(2).uniform(0.0, veh.params[M.P_N_MAX], (n_out, 4))
+        kw["normal_force"] = cmds
+    elif case == "derails":
+        x0 = veh.initial_state(50.0, normal_force=cmds[0])
+        x0[M.WS0] = 0.9 * veh.y_limit
+        x0[M.VEL + M.WS0] = 2.0  # m/s towards the flange: off the table within the run
+        kw["initial_state"] = x0
+    res = simulate(veh, track, speed, 1.0, dt=dt, raise_on_failure=False, **kw)
+    ts, xs, wheels = _reference_run(veh, track, v_of_t, cmds, x0, dt, n_out, 10)
+    assert (res.status == "derailed") == (case == "derails")
+    assert np.array_equal(res.t, ts) and np.array_equal(res.state, xs)
+    assert np.array_equal(res.wheel, wheels)

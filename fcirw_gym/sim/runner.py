@@ -300,13 +300,19 @@ def simulate(
     wss = np.empty((n_out + 1, 4, L.N_WS_OUT))
     bodies = np.empty((n_out + 1, 3, L.N_BODY_OUT))
 
+    # The loop calls the core's kernels itself (the exponential one directly, the outputs into
+    # the records' rows): Simulation.advance's and compute_outputs' Python layers and the
+    # copies cost ~6 us per interval, ~12 % of a 2 ms run (docs/performance.md).
+    tab = sim._tab
+    x, u, dt, y_limit, ws = sim.x, sim.u, sim.dt, sim._y_limit, sim._ws
+    common = (u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, track.s0, track.ds)
+    exponential = int(sim.params[M.P_SCHEME]) == M.SCHEME_ETDRK4
+    advance_etdrk4, outputs = M.advance_etdrk4, M.outputs
+
     def record(k: int) -> None:
-        sim.compute_outputs()
+        outputs(x, *common, wheel[k], wss[k], bodies[k], ws)
         ts[k] = sim.t
-        states[k] = sim.x
-        wheel[k] = sim.wheel_out
-        wss[k] = sim.ws_out
-        bodies[k] = sim.body_out
+        states[k] = x
 
     record(0)
     status_name, message = "ok", ""
@@ -321,15 +327,19 @@ def simulate(
         if schedule is not None:
             cmd = schedule[k - 1]
         elif control is not None:
-            cmd = np.asarray(control(t0, sim.x), dtype=float)
+            cmd = np.asarray(control(t0, x), dtype=float)
             if cmd.shape != (4,) and cmd.size != 1:
                 raise ValueError(f"normal_force callable returned shape {cmd.shape}; expected (4,)")
             if not np.all(np.isfinite(cmd)):
                 raise ValueError(f"normal_force callable returned non-finite values {cmd}")
         v_target = vfun(t0 + out_dt)
-        accel = (v_target - sim.x[L.SPEED]) / out_dt
-        sim.set_inputs(cmd, accel)
-        status, _ = sim.advance(steps_per_out)
+        u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd
+        u[M.U_ACCEL] = (v_target - x[L.SPEED]) / out_dt
+        if exponential:
+            status, done = advance_etdrk4(x, *common, dt, steps_per_out, y_limit, ws)
+            sim.t += done * dt
+        else:
+            status, _ = sim.advance(steps_per_out)
         if status != 0:
             message = sim.failure_message(status)
             status_name = "unstable" if status == 1 else "derailed"
@@ -342,7 +352,7 @@ def simulate(
         k_last = k
         if bar is not None:
             bar.update(1)
-        if stop_when is not None and stop_when(sim.t, sim.x):
+        if stop_when is not None and stop_when(sim.t, x):
             break
     if bar is not None:
         bar.close()
