@@ -172,3 +172,21 @@ def test_simulate_loop_equals_the_simulation_steps(case, track):
     assert (res.status == "derailed") == (case == "derails")
     assert np.array_equal(res.t, ts) and np.array_equal(res.state, xs)
     assert np.array_equal(res.wheel, wheels)
+
+
+@pytest.mark.parametrize("integrator", ["etdrk4", "rk4"])
+def test_control_period_equals_its_three_steps(integrator, track):
+    """Simulation.control_period (the environments' step) is set_inputs(cmd, 0), advance and
+    compute_outputs in one call: the same state and outputs bit for bit."""
+    veh = _vehicle("fcirw")
+    cmds = np.random.default_rng(4).uniform(0.0, veh.params[M.P_N_MAX], (20, 4))
+    a = Simulation(veh, track, speed=50.0, integrator=integrator)
+    b = Simulation(veh, track, speed=50.0, integrator=integrator)
+    for cmd in cmds:
+        assert a.control_period(cmd, 6) == (0, 6)
+        b.set_inputs(cmd, 0.0)
+        assert b.advance(6) == (0, 6)
+        b.compute_outputs()
+    assert np.array_equal(a.x, b.x) and a.t == b.t
+    assert np.array_equal(a.wheel_out, b.wheel_out) and np.array_equal(a.ws_out, b.ws_out)
+    assert np.array_equal(a.body_out, b.body_out)

@@ -167,9 +167,7 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         s1.e0[0] = x[L.WEAR_ENERGY]
         s1.f0[0] = x[L.FRICTION_ENERGY]
         # accel = 0: constant speed, exactly what simulate() feeds for a constant speed.
-        sim.set_inputs(cmd, 0.0)
-        status, done = sim.advance(self._r.n_sub)
-        sim.compute_outputs()
+        status, done = sim.control_period(cmd, self._r.n_sub)
         s1.status[0] = status
         s1.done[0] = done
         s1.cmd[0] = cmd

@@ -187,6 +187,7 @@ class Simulation:
         # The integrator's workspace, carried between calls so that the result of a run does
         # not depend on how it is cut into calls (see core.model.advance_ws).
         self._ws = M.new_workspace()
+        self._exponential = int(self.params[M.P_SCHEME]) == M.SCHEME_ETDRK4
         self._y_limit = vehicle.y_limit
         self.wheel_out = np.zeros((8, L.N_WHEEL_OUT))
         self.ws_out = np.zeros((4, L.N_WS_OUT))
@@ -205,6 +206,25 @@ class Simulation:
             self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit, self._ws,
         )  # fmt: skip
         self.t += done * self.dt
+        return status, done
+
+    def control_period(self, normal_force_cmd: np.ndarray, n_steps: int) -> tuple[int, int]:
+        """One control period at constant speed: set_inputs(normal_force_cmd, 0.0),
+        advance(n_steps) and compute_outputs() in one call (the environments' step; the same
+        numbers, with the exponential kernel called directly). Returns advance's (status,
+        steps_done)."""
+        u = self.u
+        u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = normal_force_cmd
+        u[M.U_ACCEL] = 0.0
+        tab = self._tab
+        args = (self.x, u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
+                self.track.s0, self.track.ds)  # fmt: skip
+        if self._exponential:
+            status, done = M.advance_etdrk4(*args, self.dt, n_steps, self._y_limit, self._ws)
+        else:
+            status, done = M.advance_ws(*args, self.dt, n_steps, self._y_limit, self._ws)
+        self.t += done * self.dt
+        M.outputs(*args, self.wheel_out, self.ws_out, self.body_out, self._ws)
         return status, done
 
     def compute_outputs(self) -> None:
