@@ -146,3 +146,61 @@ def test_bad_input_names_parameter(kw, name):
     args.update(kw)
     with pytest.raises(ValueError, match=name):
         creep_forces(**args)
+
+
+def test_branch_free_atan_equals_libm():
+    """atan_nonneg (Cephes' rational form with selects, so that loops of it vectorise) is
+    within 3e-16 relative of math.atan on [0, 1e8], across its reduction points 0.66 and
+    tan(3 pi / 8)."""
+    from fcirw_gym.contact.creep import atan_nonneg
+
+    @njit(error_model="numpy")
+    def worst(xs):
+        e = 0.0
+        for x in xs:
+            t = math.atan(x)
+            if t != 0.0:
+                e = max(e, abs(atan_nonneg(x) / t - 1.0))
+            elif atan_nonneg(x) != 0.0:
+                return 1.0
+        return e
+
+    xs = np.concatenate([[0.0, 0.66, 2.414213562373095, 1e-300], np.linspace(0.0, 5.0, 200001),
+                         np.geomspace(1e-12, 1e8, 100001)])  # fmt: skip
+    assert worst(xs) < 3e-16
+
+
+def test_vectorised_polach_equals_the_scalar_law():
+    """creep_wheels_polach (the vehicle's eight wheels in one vectorised loop) gives what
+    creep_force_ks gives wheel by wheel, within 1e-13 relative of the force scale, including
+    unloaded wheels, zero creepage, pure spin and full saturation."""
+    from fcirw_gym.contact import creep as C
+
+    @njit(error_model="numpy")
+    def batch(W, n):
+        C.creep_wheels_polach(W, n, MU, G)
+
+    rng = np.random.default_rng(7)
+    n = 400
+    W = np.zeros((C.N_CW, n))
+    W[C.CW_XI_X] = rng.normal(0.0, 3e-3, n) * rng.choice([0.0, 1.0, 30.0], n)
+    W[C.CW_XI_Y] = rng.normal(0.0, 3e-3, n) * rng.choice([0.0, 1.0, 30.0], n)
+    W[C.CW_SPIN] = rng.normal(0.0, 0.3, n) * rng.choice([0.0, 1.0, 10.0], n)
+    W[C.CW_A] = rng.uniform(2e-3, 9e-3, n)
+    W[C.CW_B] = rng.uniform(2e-3, 9e-3, n)
+    W[C.CW_N] = rng.uniform(0.0, 1.5e5, n) * rng.choice([0.0, 1.0], n, p=[0.1, 0.9])
+    ab = W[C.CW_A] / W[C.CW_B]
+    W[[C.CW_C11, C.CW_C22, C.CW_C23, C.CW_C33]] = np.array(
+        [kalker_coefficients(r, 0.28) for r in ab]
+    ).T
+    W[C.CW_KS] = [polach_spin_factor(r) for r in ab]
+    batch(W, n)
+    for j in range(n):
+        args = [W[r, j] for r in (C.CW_XI_X, C.CW_XI_Y, C.CW_SPIN, C.CW_A, C.CW_B, C.CW_N)]
+        kal = [W[r, j] for r in (C.CW_C11, C.CW_C22, C.CW_C23, C.CW_C33)]
+        ref = creep_force_ks(C.LAW_POLACH, *args, MU, G, *kal, W[C.CW_KS, j], 8, 8)
+        got = (W[C.CW_TX, j], W[C.CW_TY, j], W[C.CW_MZ, j])
+        scale = max(MU * W[C.CW_N, j], 1.0)
+        assert np.all(np.isfinite(got))
+        np.testing.assert_allclose(got[:2], ref[:2], rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(got[2], ref[2], rtol=1e-12, atol=1e-13 * scale * W[C.CW_A, j])

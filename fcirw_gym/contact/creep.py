@@ -129,6 +129,90 @@ def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c2
     return tx, ty, scale * mz_lin
 
 
+# Rows of creep_wheels' array W (one column per wheel): the inputs, then the outputs.
+(CW_XI_X, CW_XI_Y, CW_SPIN, CW_A, CW_B, CW_N, CW_C11, CW_C22, CW_C23, CW_C33, CW_KS, CW_TX, CW_TY,
+ CW_MZ) = range(14)  # fmt: skip
+N_CW = 14
+
+# Cephes' atan (S. L. Moshier, atan.c): a rational approximation on |x| <= 0.66 after a
+# reduction by pi/4 or pi/2; within 2.3e-16 of libm's atan on [0, 1e8] (tests).
+_ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+           -1.228866684490136173410e2, -6.485021904942025371773e1)  # fmt: skip
+_ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+           4.853903996359136964868e2, 1.945506571482613964425e2)  # fmt: skip
+_ATAN_MOREBITS = 6.123233995736765886130e-17
+_TAN_3PI_8 = 2.41421356237309504880
+
+
+@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+def atan_nonneg(x):
+    """atan(x) for x >= 0 without a library call or a branch (selects only), so that a loop of
+    it vectorises; error_model numpy: -1/x at x = 0 is computed and not selected."""
+    big = x > _TAN_3PI_8
+    mid = x > 0.66
+    xr = -1.0 / x if big else ((x - 1.0) / (x + 1.0) if mid else x)
+    y0 = 0.5 * math.pi if big else (0.25 * math.pi if mid else 0.0)
+    more = _ATAN_MOREBITS if big else (0.5 * _ATAN_MOREBITS if mid else 0.0)
+    p0, p1, p2, p3, p4 = _ATAN_P
+    q0, q1, q2, q3, q4 = _ATAN_Q
+    z = xr * xr
+    num = (((p0 * z + p1) * z + p2) * z + p3) * z + p4
+    den = ((((z + q0) * z + q1) * z + q2) * z + q3) * z + q4
+    return y0 + (xr * (z * num / den) + more + xr)
+
+
+@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
+    """Polach's law (as _polach, with atan_nonneg) for the wheels in the columns 0..n_wheels-1
+    of W (rows CW_*): the inputs in, (Tx, Ty, Mz) out into rows CW_TX, CW_TY, CW_MZ; zeros for
+    a wheel without load or ellipse. Written without branches and library calls other than
+    sqrt, so that LLVM vectorises the loop over the wheels (a vehicle's eight contacts in two
+    AVX2 iterations: ~2.8x faster than eight calls; the results within a few 1e-16 relative).
+    Inlined (numba IR), so that a caller's W of compile-time shape lets LLVM prove its rows do
+    not overlap: it does not vectorise a loop this short that needs run-time overlap checks."""
+    for j in range(n_wheels):
+        xi_x = W[CW_XI_X, j]
+        xi_y = W[CW_XI_Y, j]
+        spin = W[CW_SPIN, j]
+        a = W[CW_A, j]
+        b = W[CW_B, j]
+        n_load = W[CW_N, j]
+        c11 = W[CW_C11, j]
+        c22 = W[CW_C22, j]
+        c23 = W[CW_C23, j]
+        c33 = W[CW_C33, j]
+        ks = W[CW_KS, j]
+        mun = mu * n_load
+        loaded = n_load > 0.0 and a > 0.0 and b > 0.0 and mun > 0.0
+        alt = xi_y + spin * a
+        syc = alt if abs(alt) > abs(xi_y) else xi_y
+        sc = math.sqrt(xi_x * xi_x + syc * syc)
+        s = math.sqrt(xi_x * xi_x + xi_y * xi_y)
+        gx = c11 * xi_x / s
+        gy = c22 * xi_y / s
+        cj = math.sqrt(gx * gx + gy * gy) if s > 0.0 else 0.0
+        ep = math.pi * shear_modulus * a * b * cj * sc / (4.0 * mun)
+        ka = POLACH_KA * ep
+        f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + atan_nonneg(POLACH_KS * ep))
+        epm = 8.0 * b * math.sqrt(a * b) * shear_modulus * c23 * abs(syc) / (3.0 * ks * mun)
+        de = (epm * epm - 1.0) / (epm * epm + 1.0)
+        t = 1.0 - de * de
+        km = epm * (-(de * de * de) / 3.0 + de * de / 2.0 - 1.0 / 6.0) + t * math.sqrt(t) / 3.0
+        fys = 9.0 / 16.0 * a * mun * ks * km
+        tx = -f * xi_x / sc
+        ty = -(f * xi_y + fys * spin) / sc
+        c = math.sqrt(a * b)
+        mz_lin = -shear_modulus * c * c * c * (-c23 * xi_y + c * c33 * spin)
+        f_lin = shear_modulus * a * b * cj * sc
+        fy_lin = shear_modulus * c * c * c * c23 * abs(spin)
+        spin_scale = min(fys * abs(spin) / sc / fy_lin, 1.0) if fy_lin > 0.0 else 0.0
+        scale = min(f / f_lin, 1.0) if f_lin > 0.0 else spin_scale
+        ok = loaded and sc > 0.0
+        W[CW_TX, j] = tx if ok else 0.0
+        W[CW_TY, j] = ty if ok else 0.0
+        W[CW_MZ, j] = scale * mz_lin if ok else 0.0
+
+
 @njit(cache=True, _nrt=False)
 def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, nx, ny):
     if mu <= 0.0:

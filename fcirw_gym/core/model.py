@@ -16,7 +16,26 @@ import math
 import numpy as np
 from numba import njit
 
-from fcirw_gym.contact.creep import creep_force_ks
+from fcirw_gym.contact.creep import (
+    CW_A,
+    CW_B,
+    CW_C11,
+    CW_C22,
+    CW_C23,
+    CW_C33,
+    CW_KS,
+    CW_MZ,
+    CW_N,
+    CW_SPIN,
+    CW_TX,
+    CW_TY,
+    CW_XI_X,
+    CW_XI_Y,
+    LAW_POLACH,
+    N_CW,
+    creep_force_ks,
+    creep_wheels_polach,
+)
 from fcirw_gym.contact.table import (
     A_COEF_L,
     B_COEF_L,
@@ -168,7 +187,15 @@ LIN_R_L, LIN_R_R = 4, 5  # rolling radii [m]
 LIN_F22 = 6  # (f22_L + f22_R) / V, f22 = G a b C22 [N s/m]
 LIN_STICK_L, LIN_STICK_R = 7, 8  # 1.0 while that wheel's friction pair sticks (FCIRW)
 LIN_SIZE = 9
-GEN_SIZE = GEN_LIN0 + 4 * LIN_SIZE
+# The wheels' contact, one column per wheel (2 i + side), rows: creep.CW_* (the creep law's
+# inputs and outputs), then WC_R.. (per wheel) and WC_FY_WS.. (per wheelset, columns 0..3).
+GEN_W0 = GEN_LIN0 + 4 * LIN_SIZE
+(WC_R, WC_DELTA, WC_YC, WC_Q, WC_COSD, WC_SIND, WC_FY_WS, WC_MZ_WS,
+ WC_B0) = range(N_CW, N_CW + 9)  # fmt: skip
+N_W_ROWS = N_CW + 9
+# 16 columns, 8 used: room for the trip count below that LLVM cannot fold (see rhs).
+N_W_COLS = 16
+GEN_SIZE = GEN_W0 + N_W_COLS * N_W_ROWS
 SCHEME_RK4, SCHEME_ETDRK4 = 0, 1
 MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not for standstill
 
@@ -335,7 +362,9 @@ def _actuator_rate(x, u, P, i):
     return min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
 
 
-@njit(cache=True, _nrt=False)
+# error_model numpy: a division by zero gives inf or NaN (caught by the step's finiteness check)
+# instead of a test and a raise at every division; creep_wheels_polach's selects rely on it.
+@njit(cache=True, _nrt=False, error_model="numpy")
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
     wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen,
@@ -430,6 +459,9 @@ def rhs(
     q_static = P[P_Q_STATIC]
     wear_total = 0.0
     fric_total = 0.0
+    # The wheels' contact in three passes: the creep law's inputs of all eight wheels, the law
+    # (for Polach one vectorised loop over the wheels), then the forces and the equations.
+    Wc = gen[GEN_W0 : GEN_W0 + N_W_COLS * N_W_ROWS].reshape((N_W_ROWS, N_W_COLS))
     for i in range(4):
         j = i // 2
         b = 1 + j
@@ -468,24 +500,94 @@ def rhs(
         F[iB + 1] += gen[1]
         F[iB + 2] += gen[2]
         fy_ws = gen[3]
-        mz_ws = gen[5]
         fz_l = gen[6]
         fz_r = gen[7]
+        Wc[WC_FY_WS, i] = fy_ws
+        Wc[WC_MZ_WS, i] = gen[5]
 
         # Quasi-static wheel loads from the wheelset's roll equilibrium about the rail level.
         a_u_w = V * V * kappa - GRAVITY * T[w, CANT]
         b0 = 0.5 * (crow[YC_L] - crow[YC_L + 1])
+        Wc[WC_B0, i] = b0
         dq = (-P[P_D1] * (fz_l - fz_r) + r0 * (fy_ws - m_ws * a_u_w)) / (2.0 * b0)
         q_sum = 2.0 * q_static - (fz_l + fz_r)
         q_l = max(0.0, 0.5 * q_sum + dq)
         q_r = max(0.0, 0.5 * q_sum - dq)
 
+        isp = SPIN0 + 3 * i
+        psi_abs_rate = vp_w + V * kappa
+        for side in range(2):
+            sgn = 1.0 if side == 0 else -1.0
+            c = 2 * i + side
+            r = crow[R_L + side]
+            delta = crow[DELTA_L + side]
+            yc = crow[YC_L + side]
+            q = q_l if side == 0 else q_r
+            om = x[isp + side]
+            cosd = math.cos(delta)
+            sind = math.sin(delta)
+            inv_cos = 1.0 / cosd
+            n_load = q * inv_cos
+            cbrt_n = n_load ** (1.0 / 3.0)
+            Wc[CW_A, c] = crow[A_COEF_L + side] * cbrt_n
+            Wc[CW_B, c] = crow[B_COEF_L + side] * cbrt_n
+            Wc[CW_XI_X, c] = (V - yc * psi_abs_rate - om * r) * inv_v
+            # Lateral creepage along the contact plane's lateral axis (0, cos d, +-sin d): the
+            # wheel's lateral motion follows the rail surface (no penetration), so y' maps to
+            # y' / cos d; the yaw slip -V psi is horizontal and projects with cos d.
+            Wc[CW_XI_Y, c] = vy_rel * inv_v * inv_cos - p_w * cosd
+            Wc[CW_SPIN, c] = (psi_abs_rate * cosd - sgn * om * sind) * inv_v
+            Wc[CW_N, c] = n_load
+            Wc[CW_C11, c] = crow[C11_L + side]
+            Wc[CW_C22, c] = crow[C22_L + side]
+            Wc[CW_C23, c] = crow[C23_L + side]
+            Wc[CW_C33, c] = crow[C33_L + side]
+            Wc[CW_KS, c] = crow[KS_L + side]
+            Wc[WC_R, c] = r
+            Wc[WC_DELTA, c] = delta
+            Wc[WC_YC, c] = yc
+            Wc[WC_Q, c] = q
+            Wc[WC_COSD, c] = cosd
+            Wc[WC_SIND, c] = sind
+
+    if law == LAW_POLACH:
+        # Eight wheels, as a count LLVM cannot prove to be below 16 (it never vectorises a loop
+        # it knows to be that short when the loop needs run-time overlap checks): the FASTSIM
+        # grid is validated >= 1, so this is 8, and Wc has room for 16 either way.
+        n_wheels = 16 if P[P_FS_NX] < 0.0 else 8
+        creep_wheels_polach(Wc, n_wheels, mu, G)
+    else:
+        for c in range(8):
+            if Wc[CW_N, c] > 0.0:
+                tx, ty, mz = creep_force_ks(
+                    law, Wc[CW_XI_X, c], Wc[CW_XI_Y, c], Wc[CW_SPIN, c], Wc[CW_A, c],
+                    Wc[CW_B, c], Wc[CW_N, c], mu, G, Wc[CW_C11, c], Wc[CW_C22, c],
+                    Wc[CW_C23, c], Wc[CW_C33, c], Wc[CW_KS, c], nx, ny,
+                )  # fmt: skip
+            else:
+                tx, ty, mz = 0.0, 0.0, 0.0
+            Wc[CW_TX, c] = tx
+            Wc[CW_TY, c] = ty
+            Wc[CW_MZ, c] = mz
+
+    for i in range(4):
+        w = 3 + i
+        iy = WS0 + 2 * i
+        ip = iy + 1
+        vy_w = x[VEL + iy]
+        vp_w = x[VEL + ip]
+        kappa = T[w, CURVATURE]
+        y_rel = x[iy] - T[w, ALIGN]
+        p_w = x[ip]
+        a_u_w = V * V * kappa - GRAVITY * T[w, CANT]
+        fy_ws = Wc[WC_FY_WS, i]
+        mz_ws = Wc[WC_MZ_WS, i]
+        b0 = Wc[WC_B0, i]
         kind = int(P[P_KIND0 + i])
         isp = SPIN0 + 3 * i
         om_l = x[isp]
         om_r = x[isp + 1]
         om_a = x[isp + 2]
-        psi_abs_rate = vp_w + V * kappa
         fy_contact = 0.0
         mz_contact = 0.0
         tau_l = 0.0
@@ -497,32 +599,22 @@ def rhs(
         flange = 0.0
         for side in range(2):
             sgn = 1.0 if side == 0 else -1.0
-            r = crow[R_L + side]
-            delta = crow[DELTA_L + side]
-            yc = crow[YC_L + side]
-            q = q_l if side == 0 else q_r
-            om = om_l if side == 0 else om_r
-            cosd = math.cos(delta)
-            sind = math.sin(delta)
-            inv_cos = 1.0 / cosd
-            n_load = q * inv_cos
-            cbrt_n = n_load ** (1.0 / 3.0)
-            a = crow[A_COEF_L + side] * cbrt_n
-            bb = crow[B_COEF_L + side] * cbrt_n
-            xi_x = (V - yc * psi_abs_rate - om * r) * inv_v
-            # Lateral creepage along the contact plane's lateral axis (0, cos d, +-sin d): the
-            # wheel's lateral motion follows the rail surface (no penetration), so y' maps to
-            # y' / cos d; the yaw slip -V psi is horizontal and projects with cos d.
-            xi_y = vy_rel * inv_v * inv_cos - p_w * cosd
-            spin = (psi_abs_rate * cosd - sgn * om * sind) * inv_v
-            if n_load > 0.0:
-                tx, ty, mz = creep_force_ks(
-                    law, xi_x, xi_y, spin, a, bb, n_load, mu, G,
-                    crow[C11_L + side], crow[C22_L + side], crow[C23_L + side],
-                    crow[C33_L + side], crow[KS_L + side], nx, ny,
-                )  # fmt: skip
-            else:
-                tx, ty, mz = 0.0, 0.0, 0.0
+            c = 2 * i + side
+            r = Wc[WC_R, c]
+            delta = Wc[WC_DELTA, c]
+            yc = Wc[WC_YC, c]
+            q = Wc[WC_Q, c]
+            cosd = Wc[WC_COSD, c]
+            sind = Wc[WC_SIND, c]
+            n_load = Wc[CW_N, c]
+            a = Wc[CW_A, c]
+            bb = Wc[CW_B, c]
+            xi_x = Wc[CW_XI_X, c]
+            xi_y = Wc[CW_XI_Y, c]
+            spin = Wc[CW_SPIN, c]
+            tx = Wc[CW_TX, c]
+            ty = Wc[CW_TY, c]
+            mz = Wc[CW_MZ, c]
             # Rail's normal force pushes each wheel towards the track centre when delta > 0.
             fy = ty * cosd - sgn * n_load * sind
             # Knife-edge (conical) contact: the flange is a stiff lateral spring past clearance.
@@ -542,10 +634,10 @@ def rhs(
             # softer) for the integrator's linear part: creep damps yaw, spin and lateral
             # velocity with rates ~ f / (m V), the model's stiffest modes at low speed.
             gab = G * a * bb
-            gen[lin + LIN_F11_L + side] = gab * crow[C11_L + side] * inv_v
+            gen[lin + LIN_F11_L + side] = gab * Wc[CW_C11, c] * inv_v
             gen[lin + LIN_YC_L + side] = yc
             gen[lin + LIN_R_L + side] = r
-            gen[lin + LIN_F22] += gab * crow[C22_L + side] * inv_v
+            gen[lin + LIN_F22] += gab * Wc[CW_C22, c] * inv_v
             if side == 0:
                 tau_l = -r * tx
                 tx_l = tx
