@@ -161,15 +161,17 @@ def atan_nonneg(x):
     return y0 + (xr * (z * num / den) + more + xr)
 
 
-@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+@njit(cache=True, _nrt=False, error_model="numpy")
 def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
     """Polach's law (as _polach, with atan_nonneg) for the wheels in the columns 0..n_wheels-1
     of W (rows CW_*): the inputs in, (Tx, Ty, Mz) out into rows CW_TX, CW_TY, CW_MZ; zeros for
     a wheel without load or ellipse. Written without branches and library calls other than
     sqrt, so that LLVM vectorises the loop over the wheels (a vehicle's eight contacts in two
     AVX2 iterations: ~2.8x faster than eight calls; the results within a few 1e-16 relative).
-    Inlined (numba IR), so that a caller's W of compile-time shape lets LLVM prove its rows do
-    not overlap: it does not vectorise a loop this short that needs run-time overlap checks."""
+    error_model numpy: the selects compute divisions by zero whose results they do not take.
+    n_wheels must not be a constant LLVM can see below 16: it does not vectorise a loop it knows
+    to be that short when the loop needs run-time overlap checks (the vehicle code passes 8 in
+    a form it cannot fold)."""
     for j in range(n_wheels):
         xi_x = W[CW_XI_X, j]
         xi_y = W[CW_XI_Y, j]

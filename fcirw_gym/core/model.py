@@ -362,9 +362,7 @@ def _actuator_rate(x, u, P, i):
     return min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
 
 
-# error_model numpy: a division by zero gives inf or NaN (caught by the step's finiteness check)
-# instead of a test and a raise at every division; creep_wheels_polach's selects rely on it.
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(cache=True, _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
     wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen,
