@@ -305,17 +305,33 @@ def creep_force_ks(
 ):
     """creep_force_nb with Polach's spin factor k_S given (``polach_spin_factor(a / b)``, e.g.
     from the contact table; only the Polach law uses it)."""
+    if law == LAW_POLACH:
+        if not (normal_load > 0.0 and a > 0.0 and b > 0.0):
+            return 0.0, 0.0, 0.0
+        return _polach(
+            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+            spin_factor,
+        )  # fmt: skip
+    return creep_force_other(
+        law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+        fastsim_nx, fastsim_ny,
+    )  # fmt: skip
+
+
+@njit(cache=True, _nrt=False)
+def creep_force_other(
+    law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+    fastsim_nx, fastsim_ny,
+):  # fmt: skip
+    """creep_force_ks for the laws other than Polach (linear, Shen-Hedrick-Elkins, FASTSIM;
+    an unknown id as linear): the vehicle code's scalar path, which does not need Polach's
+    scalar form compiled in (its Polach is creep_wheels_polach)."""
     if not (normal_load > 0.0 and a > 0.0 and b > 0.0):
         return 0.0, 0.0, 0.0
     if law == LAW_SHEN_HEDRICK_ELKINS:
         return _shen_hedrick_elkins(
             xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33
         )
-    if law == LAW_POLACH:
-        return _polach(
-            xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
-            spin_factor,
-        )  # fmt: skip
     if law == LAW_FASTSIM:
         return _fastsim(
             xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23,

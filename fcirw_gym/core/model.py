@@ -33,7 +33,7 @@ from fcirw_gym.contact.creep import (
     CW_XI_Y,
     LAW_POLACH,
     N_CW,
-    creep_force_ks,
+    creep_force_other,
     creep_wheels_polach,
 )
 from fcirw_gym.contact.table import (
@@ -557,10 +557,10 @@ def rhs(
     else:
         for c in range(8):
             if Wc[CW_N, c] > 0.0:
-                tx, ty, mz = creep_force_ks(
+                tx, ty, mz = creep_force_other(
                     law, Wc[CW_XI_X, c], Wc[CW_XI_Y, c], Wc[CW_SPIN, c], Wc[CW_A, c],
                     Wc[CW_B, c], Wc[CW_N, c], mu, G, Wc[CW_C11, c], Wc[CW_C22, c],
-                    Wc[CW_C23, c], Wc[CW_C33, c], Wc[CW_KS, c], nx, ny,
+                    Wc[CW_C23, c], Wc[CW_C33, c], nx, ny,
                 )  # fmt: skip
             else:
                 tx, ty, mz = 0.0, 0.0, 0.0
