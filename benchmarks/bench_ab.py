@@ -84,12 +84,17 @@ def main() -> None:
             ws = M.new_workspace()
             common = (sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, trk.s0, trk.ds)
             t = time.perf_counter()
+            # Revisions whose exponential kernel fills the outputs itself take them as
+            # arguments (and need no outputs() call after it).
+            folded = getattr(M, "ADVANCE_ETDRK4_OUTPUTS", False)
+            tail = outs if folded else ()
             if args.period <= 0:
-                kernel(x, *common, args.dt, n, veh.y_limit, ws)
+                kernel(x, *common, args.dt, n, veh.y_limit, ws, *tail)
             else:
                 for _ in range(n // args.period):
-                    kernel(x, *common, args.dt, args.period, veh.y_limit, ws)
-                    M.outputs(x, *common, *outs, ws)
+                    kernel(x, *common, args.dt, args.period, veh.y_limit, ws, *tail)
+                    if not folded:
+                        M.outputs(x, *common, *outs, ws)
             return time.perf_counter() - t, x
 
         for M in mods.values():  # compile

@@ -62,7 +62,8 @@ def _equal(a, b):
 
 
 def _per_car(args, calls):
-    """The reference: each car alone, advance_ws with its own workspace, then outputs."""
+    """The reference: each car alone, advance_etdrk4 with its own workspace (it leaves the
+    outputs at the final state, as advance_many does)."""
     out = _copy(args)
     B = out["X"].shape[0]
     for c in range(B):
@@ -71,14 +72,12 @@ def _per_car(args, calls):
         tab = (out["ctabs"][c], out["cy0s"][c], out["cdys"][c])
         trk = (out["trks"][c], out["ts0s"][c], out["tdss"][c])
         for _ in range(calls):
-            st, done = M.advance_ws(
+            st, done = M.advance_etdrk4(
                 out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["dt"], out["n_steps"],
-                out["y_limits"][c], tuple(w[c] for w in out["wss"]),
+                out["y_limits"][c], tuple(w[c] for w in out["wss"]), out["wheel_out"][c],
+                out["ws_out"][c], out["body_out"][c],
             )  # fmt: skip
         out["status"][c], out["steps"][c] = st, done
-        M.outputs(out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["wheel_out"][c],
-                  out["ws_out"][c], out["body_out"][c],
-                  tuple(w[c] for w in out["wss"]))  # fmt: skip
     return out
 
 

@@ -2,8 +2,8 @@
 
 :func:`advance_many` advances cars ``lo..hi-1`` of a batch and records their outputs: per car
 ``model.advance_etdrk4`` (the exponential scheme: the vehicles' default and the only one the
-environments run) with the car's own integrator workspace (kept between calls, as
-``sim.runner.Simulation`` keeps its own) and ``model.outputs``. It replaced a numba
+environments run; it also fills the outputs at the final state) with the car's own integrator
+workspace (kept between calls, as ``sim.runner.Simulation`` keeps its own). It replaced a numba
 ``parallel=True`` kernel: the caller runs contiguous chunks of the batch in its own threads
 (``fcirw_gym.env.vector_env``), and a serial kernel compiles in a fraction of the time of a
 parfor one (no gufunc, no threading layer) and needs no idle worker threads between calls
@@ -23,11 +23,11 @@ from pathlib import Path
 
 from numba import njit
 
-from fcirw_gym.core.model import WS_SHAPES, advance_etdrk4, outputs
+from fcirw_gym.core.model import WS_SHAPES, advance_etdrk4
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 #: Directories whose Python sources the compiled batch kernel depends on (model.advance_etdrk4,
-#: model.outputs, their layout constants, the creep laws and the contact-table columns).
+#: its layout constants, the creep laws and the contact-table columns).
 _SOURCE_DIRS = ("core", "contact")
 
 
@@ -67,14 +67,10 @@ def _build(stamp: str):
             ws = (wss[0][c], wss[1][c], wss[2][c])
             st, done = advance_etdrk4(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
-                n_steps, y_limits[c], ws,
+                n_steps, y_limits[c], ws, wheel_out[c], ws_out[c], body_out[c],
             )  # fmt: skip
             status[c] = st
             steps[c] = done
-            outputs(
-                X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c],
-                wheel_out[c], ws_out[c], body_out[c], ws,
-            )  # fmt: skip
 
     return advance_many
 

@@ -1297,14 +1297,31 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     of the car's state or a change of its parameters, ``reset_workspace(ws)``.
     """
     if int(P[P_SCHEME]) == SCHEME_ETDRK4:
-        return advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
+        # The kernel's outputs at the final state go to the workspace's scratch rows.
+        sc = ws[0]
+        wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((8, N_WHEEL_OUT))
+        so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((4, N_WS_OUT))
+        bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((3, N_BODY_OUT))
+        return advance_etdrk4(
+            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wo, so, bo
+        )
     return advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
 
 
+#: advance_etdrk4 fills the outputs at the final state itself (benchmarks/bench_ab.py).
+ADVANCE_ETDRK4_OUTPUTS = True
+
+
 @njit(cache=True, _nrt=False)
-def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws):
+def advance_etdrk4(
+    x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out, ws_out, body_out
+):
     """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments'
-    batch calls). On a linear part of zero it is the same RK4."""
+    batch calls), then the outputs at the final state (as ``outputs``) into wheel_out (8,
+    N_WHEEL_OUT), ws_out (4, N_WS_OUT), body_out (3, N_BODY_OUT): every caller wants them after
+    a control period, and their derivative is the next call's first stage, so they cost no
+    rhs call of their own. n_steps = 0: the outputs only. On a linear part of zero it is the
+    same RK4."""
     n = x.shape[0]
     if n != N_STATE:  # the workspace's stage rows hold N_STATE values
         raise ValueError("advance_etdrk4: x must hold N_STATE values")
@@ -1361,7 +1378,7 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         for k in range(3):
             idx[i, 1 + k] = SPIN0 + 3 * i + k
         rigid[i] = int(P[P_KIND0 + i]) == KIND_RIGID
-    if hdr[0] != 1.0 or hdr[1] != h:
+    if n_steps > 0 and (hdr[0] != 1.0 or hdr[1] != h):
         # New workspace (or a new step): clusters, defaults, the constant bogie part; every
         # block and lateral rate is built at the first step (held = -1, NaN).
         _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl_f, W)
@@ -1389,6 +1406,8 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
     )
     if n_steps > 0:
         hdr[2] = 0.0
+    status = 0
+    done = n_steps
     for step in range(n_steps):
         for k in range(n):
             x_prev[k] = x[k]
@@ -1433,8 +1452,16 @@ def advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit,
         _unmodal(zB, x, idx, Ti, rigid)
         st = _after_step(x, x_prev, y_limit)
         if st != 0:
-            return st, step + (st == 2)
-    return 0, n_steps
+            status = st
+            done = step + (st == 2)
+            break
+    # The outputs at the final state; their derivative stays in k1 for the next call.
+    ss[0] = np.nan  # rhs's track rows: a caller may pass another track next time
+    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wheel_out, ws_out, body_out, x.shape[0] > 0,
+        rows, ss, crow, gen)  # fmt: skip
+    _save_point(sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0])
+    hdr[2] = 1.0
+    return status, done
 
 
 def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
@@ -1444,26 +1471,20 @@ def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
                       new_workspace())  # fmt: skip
 
 
-@njit(cache=True, _nrt=False)
 def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out, ws):
     """Fill the output arrays at state x (wheel (8, N_WHEEL_OUT), wheelset (4, N_WS_OUT),
     bodies (3, N_BODY_OUT): car, bogie 0, bogie 1), with ws's scratch (a workspace of
     ``new_workspace()``; its integrator state is left alone). dx/dt at x is left in the
     workspace part "stages"[0], and the point it was computed at is saved for advance_etdrk4's
-    first stage (see there)."""
-    if x.shape[0] != N_STATE:  # dx is a scratch row of N_STATE values
-        raise ValueError("outputs: x must hold N_STATE values")
-    sc = ws[0]
-    dx = sc[_O_STAGES : _O_STAGES + N_STATE]
-    rows = sc[_O_ROWS : _O_ROWS + 7 * N_TRACK_COLUMNS].reshape((7, N_TRACK_COLUMNS))
-    ss = sc[_O_SS : _O_SS + 7]
-    crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
-    gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
-    with_outputs = x.shape[0] > 0  # a runtime True: see nout in advance_ws
-    ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
-    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wheel_out, ws_out, body_out, with_outputs,
-        rows, ss, crow, gen)  # fmt: skip
-    at = sc[_O_AT : _O_AT + N_AT]
+    first stage (see there). advance_etdrk4 with no step: one compiled kernel less to build on
+    a fresh machine."""
+    advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, 0.0, 0, math.inf, ws, wheel_out,
+                   ws_out, body_out)  # fmt: skip
+
+
+@njit(cache=True, _nrt=False)
+def _save_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
+    """Record in at the point outputs' derivative was computed at (see _at_point)."""
     for k in range(N_STATE):
         at[k] = x[k]
     for k in range(N_INPUTS):
@@ -1472,8 +1493,7 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
         at[N_STATE + N_INPUTS + k] = P[k]
     o = N_STATE + N_INPUTS + N_PARAMS
     at[o], at[o + 1], at[o + 2], at[o + 3] = cy0, cdy, ts0, tds
-    at[o + 4], at[o + 5] = ctab.shape[0], trk.shape[0]
-    sc[_O_HDR + 2] = 1.0
+    at[o + 4], at[o + 5] = n_ctab, n_trk
 
 
 @njit(cache=True, _nrt=False)

@@ -199,12 +199,16 @@ class Simulation:
         self.u[M.U_ACCEL] = accel
 
     def advance(self, n_steps: int) -> tuple[int, int]:
-        """Advance by n_steps integration steps; returns (status, steps_done)."""
+        """Advance by n_steps integration steps; returns (status, steps_done). With the
+        exponential integrator the outputs at the final state are then fresh as well."""
         tab = self._tab
-        status, done = M.advance_ws(
-            self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-            self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit, self._ws,
-        )  # fmt: skip
+        args = (self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
+                self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit,
+                self._ws)  # fmt: skip
+        if self._exponential:
+            status, done = M.advance_etdrk4(*args, self.wheel_out, self.ws_out, self.body_out)
+        else:
+            status, done = M.advance_ws(*args)
         self.t += done * self.dt
         return status, done
 
@@ -219,12 +223,13 @@ class Simulation:
         tab = self._tab
         args = (self.x, u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
                 self.track.s0, self.track.ds)  # fmt: skip
-        if self._exponential:
-            status, done = M.advance_etdrk4(*args, self.dt, n_steps, self._y_limit, self._ws)
+        if self._exponential:  # the kernel leaves the outputs at the final state
+            status, done = M.advance_etdrk4(*args, self.dt, n_steps, self._y_limit, self._ws,
+                                            self.wheel_out, self.ws_out, self.body_out)  # fmt: skip
         else:
             status, done = M.advance_ws(*args, self.dt, n_steps, self._y_limit, self._ws)
+            M.outputs(*args, self.wheel_out, self.ws_out, self.body_out, self._ws)
         self.t += done * self.dt
-        M.outputs(*args, self.wheel_out, self.ws_out, self.body_out, self._ws)
         return status, done
 
     def compute_outputs(self) -> None:
@@ -320,17 +325,18 @@ def simulate(
     wss = np.empty((n_out + 1, 4, L.N_WS_OUT))
     bodies = np.empty((n_out + 1, 3, L.N_BODY_OUT))
 
-    # The loop calls the core's kernels itself (the exponential one directly, the outputs into
-    # the records' rows): Simulation.advance's and compute_outputs' Python layers and the
-    # copies cost ~6 us per interval, ~12 % of a 2 ms run (docs/performance.md).
+    # The loop calls the core's kernels itself (the exponential one directly, which writes the
+    # outputs into the records' rows): Simulation.advance's and compute_outputs' Python layers
+    # and the copies cost ~6 us per interval, ~12 % of a 2 ms run (docs/performance.md).
     tab = sim._tab
     x, u, dt, y_limit, ws = sim.x, sim.u, sim.dt, sim._y_limit, sim._ws
     common = (u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, track.s0, track.ds)
     exponential = int(sim.params[M.P_SCHEME]) == M.SCHEME_ETDRK4
     advance_etdrk4, outputs = M.advance_etdrk4, M.outputs
 
-    def record(k: int) -> None:
-        outputs(x, *common, wheel[k], wss[k], bodies[k], ws)
+    def record(k: int, fresh: bool = False) -> None:
+        if not fresh:
+            outputs(x, *common, wheel[k], wss[k], bodies[k], ws)
         ts[k] = sim.t
         states[k] = x
 
@@ -356,7 +362,9 @@ def simulate(
         u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd
         u[M.U_ACCEL] = (v_target - x[L.SPEED]) / out_dt
         if exponential:
-            status, done = advance_etdrk4(x, *common, dt, steps_per_out, y_limit, ws)
+            status, done = advance_etdrk4(
+                x, *common, dt, steps_per_out, y_limit, ws, wheel[k], wss[k], bodies[k]
+            )
             sim.t += done * dt
         else:
             status, _ = sim.advance(steps_per_out)
@@ -365,10 +373,10 @@ def simulate(
             status_name = "unstable" if status == 1 else "derailed"
             if raise_on_failure:
                 raise SimulationError(message)
-            record(k)
+            record(k, fresh=exponential)
             k_last = k
             break
-        record(k)
+        record(k, fresh=exponential)
         k_last = k
         if bar is not None:
             bar.update(1)
