@@ -204,3 +204,27 @@ def test_vectorised_polach_equals_the_scalar_law():
         assert np.all(np.isfinite(got))
         np.testing.assert_allclose(got[:2], ref[:2], rtol=0, atol=1e-13 * scale)
         np.testing.assert_allclose(got[2], ref[2], rtol=1e-12, atol=1e-13 * scale * W[C.CW_A, j])
+
+
+def test_vectorised_semi_axes_equal_the_cube_root():
+    """hertz_semi_axes_wheels (Halley steps, vectorised; pow outside 10-350 kN) scales the
+    table's coefficients by N^(1/3) within 1e-15 relative of pow, from 0 to 10 MN; NaN stays
+    NaN."""
+    from fcirw_gym.contact import creep as C
+
+    @njit
+    def semi_axes(W, n):
+        C.hertz_semi_axes_wheels(W, n)
+
+    loads = np.concatenate([[0.0, 1e-3, 1e4, 3.5e5, np.nan], np.linspace(0.0, 4e5, 20001),
+                            np.geomspace(1e-3, 1e7, 2001)])  # fmt: skip
+    W = np.zeros((C.N_CW, loads.size))
+    W[C.CW_N] = loads
+    W[C.CW_A] = 2.0e-4
+    W[C.CW_B] = 1.5e-4
+    semi_axes(W, loads.size)
+    root = loads ** (1.0 / 3.0)
+    ok = np.isfinite(loads)
+    np.testing.assert_allclose(W[C.CW_A, ok], 2.0e-4 * root[ok], rtol=1e-15, atol=0.0)
+    np.testing.assert_allclose(W[C.CW_B, ok], 1.5e-4 * root[ok], rtol=1e-15, atol=0.0)
+    assert np.isnan(W[C.CW_A, ~ok]).all()

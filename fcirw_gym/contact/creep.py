@@ -131,8 +131,8 @@ def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c2
 
 # Rows of creep_wheels' array W (one column per wheel): the inputs, then the outputs.
 (CW_XI_X, CW_XI_Y, CW_SPIN, CW_A, CW_B, CW_N, CW_C11, CW_C22, CW_C23, CW_C33, CW_KS, CW_TX, CW_TY,
- CW_MZ) = range(14)  # fmt: skip
-N_CW = 14
+ CW_MZ, CW_ROOT) = range(15)  # fmt: skip
+N_CW = 15
 
 # Cephes' atan (S. L. Moshier, atan.c): a rational approximation on |x| <= 0.66 after a
 # reduction by pi/4 or pi/2; within 2.3e-16 of libm's atan on [0, 1e8] (tests).
@@ -159,6 +159,37 @@ def atan_nonneg(x):
     num = (((p0 * z + p1) * z + p2) * z + p3) * z + p4
     den = ((((z + q0) * z + q1) * z + q2) * z + q3) * z + q4
     return y0 + (xr * (z * num / den) + more + xr)
+
+
+#: hertz_semi_axes_wheels' reference load [N] (a wheel's static load is ~70 kN) and the range of
+#: N / _N_REF its iteration is exact on (outside it the library's pow).
+_N_REF = 1.0e5
+_CBRT_N_REF = _N_REF ** (1.0 / 3.0)
+_T_LO, _T_HI = 0.1, 3.5
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def hertz_semi_axes_wheels(W, n_wheels):
+    """The Hertz semi-axes a, b of the wheels in columns 0..n_wheels-1 of W in place: rows CW_A
+    and CW_B hold a / N^(1/3) and b / N^(1/3) on entry (the contact table's coefficients),
+    a and b [m] on exit; N from row CW_N [N]. The cube root is four Halley steps from a linear
+    guess, a loop LLVM vectorises (2.4x faster than eight pow calls), within 5e-16 relative of
+    pow for 10-350 kN; loads outside that range take pow. Row CW_ROOT is scratch. n_wheels:
+    see creep_wheels_polach."""
+    for j in range(n_wheels):
+        t = W[CW_N, j] * (1.0 / _N_REF)
+        y = (t + 2.0) * (1.0 / 3.0)
+        for _ in range(4):
+            y3 = y * y * y
+            y = y * (y3 + 2.0 * t) / (2.0 * y3 + t)
+        W[CW_ROOT, j] = y * _CBRT_N_REF
+    for j in range(n_wheels):
+        t = W[CW_N, j] * (1.0 / _N_REF)
+        if not (t >= _T_LO and t <= _T_HI):  # also NaN
+            W[CW_ROOT, j] = W[CW_N, j] ** (1.0 / 3.0)
+    for j in range(n_wheels):
+        W[CW_A, j] *= W[CW_ROOT, j]
+        W[CW_B, j] *= W[CW_ROOT, j]
 
 
 @njit(cache=True, _nrt=False, error_model="numpy")

@@ -35,6 +35,7 @@ from fcirw_gym.contact.creep import (
     N_CW,
     creep_force_other,
     creep_wheels_polach,
+    hertz_semi_axes_wheels,
 )
 from fcirw_gym.contact.table import (
     A_COEF_L,
@@ -526,9 +527,8 @@ def rhs(
             sind = math.sin(delta)
             inv_cos = 1.0 / cosd
             n_load = q * inv_cos
-            cbrt_n = n_load ** (1.0 / 3.0)
-            Wc[CW_A, c] = crow[A_COEF_L + side] * cbrt_n
-            Wc[CW_B, c] = crow[B_COEF_L + side] * cbrt_n
+            Wc[CW_A, c] = crow[A_COEF_L + side]  # times N^(1/3) below
+            Wc[CW_B, c] = crow[B_COEF_L + side]
             Wc[CW_XI_X, c] = (V - yc * psi_abs_rate - om * r) * inv_v
             # Lateral creepage along the contact plane's lateral axis (0, cos d, +-sin d): the
             # wheel's lateral motion follows the rail surface (no penetration), so y' maps to
@@ -548,11 +548,12 @@ def rhs(
             Wc[WC_COSD, c] = cosd
             Wc[WC_SIND, c] = sind
 
+    # Eight wheels, as a count LLVM cannot prove to be below 16 (it never vectorises a loop it
+    # knows to be that short when the loop needs run-time overlap checks): the FASTSIM grid is
+    # validated >= 1, so this is 8, and Wc has room for 16 either way.
+    n_wheels = 16 if P[P_FS_NX] < 0.0 else 8
+    hertz_semi_axes_wheels(Wc, n_wheels)
     if law == LAW_POLACH:
-        # Eight wheels, as a count LLVM cannot prove to be below 16 (it never vectorises a loop
-        # it knows to be that short when the loop needs run-time overlap checks): the FASTSIM
-        # grid is validated >= 1, so this is 8, and Wc has room for 16 either way.
-        n_wheels = 16 if P[P_FS_NX] < 0.0 else 8
         creep_wheels_polach(Wc, n_wheels, mu, G)
     else:
         for c in range(8):
