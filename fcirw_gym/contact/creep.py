@@ -317,23 +317,9 @@ def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c
 
 @njit(cache=True, _nrt=False)
 def creep_force_ks(
-    law,
-    xi_x,
-    xi_y,
-    spin,
-    a,
-    b,
-    normal_load,
-    mu,
-    shear_modulus,
-    c11,
-    c22,
-    c23,
-    c33,
-    spin_factor,
-    fastsim_nx,
-    fastsim_ny,
-):
+    law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+    spin_factor, fastsim_nx, fastsim_ny,
+):  # fmt: skip
     """creep_force_nb with Polach's spin factor k_S given (``polach_spin_factor(a / b)``, e.g.
     from the contact table; only the Polach law uses it)."""
     if law == LAW_POLACH:
@@ -373,22 +359,9 @@ def creep_force_other(
 
 @njit(cache=True, _nrt=False)
 def creep_force_nb(
-    law,
-    xi_x,
-    xi_y,
-    spin,
-    a,
-    b,
-    normal_load,
-    mu,
-    shear_modulus,
-    c11,
-    c22,
-    c23,
-    c33,
-    fastsim_nx,
-    fastsim_ny,
-):
+    law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
+    fastsim_nx, fastsim_ny,
+):  # fmt: skip
     """(Tx, Ty, Mz) on the wheel, N and N m; zeros for normal_load <= 0 or a, b <= 0.
 
     law: LAW_LINEAR, LAW_SHEN_HEDRICK_ELKINS, LAW_POLACH or LAW_FASTSIM (an unknown id falls
