@@ -65,12 +65,14 @@ def simulator(
     duration: float = SIM_DURATION,
     dt: float = 5e-4,
     integrator: str = "etdrk4",
+    repeat: int = 5,
 ) -> list[dict[str, Any]]:
     """Real-time factor of ``simulate`` (outputs recorded every 10 ms) per profile, law, kind.
 
     One core (the fixed-step integrator is serial). real_time_factor is per wall-clock second;
     cpu_real_time_factor per second of this thread's CPU time, which other processes on a shared
-    machine do not inflate. The first call of each configuration is a
+    machine do not inflate; both from the median of ``repeat`` runs (a 5 s run takes ~20 ms, so
+    one run is at the mercy of the machine's moment). The first call of each configuration is a
     0.05 s warm-up (compilation, contact table) and is not timed.
     """
     from fcirw_gym.sim.runner import simulate
@@ -83,12 +85,17 @@ def simulator(
                 veh = _vehicle(profile, law, kind)
                 dur = min(duration, 1.0) if law == "fastsim" else duration
                 simulate(veh, trk, SIM_SPEED, 0.05, dt=dt, integrator=integrator)
-                t0, c0 = time.perf_counter(), time.thread_time()
-                res = simulate(
-                    veh, trk, SIM_SPEED, dur, dt=dt, raise_on_failure=False, integrator=integrator
-                )
-                wall = time.perf_counter() - t0
-                cpu = time.thread_time() - c0
+                walls, cpus = [], []
+                for _ in range(max(1, repeat)):
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    res = simulate(
+                        veh, trk, SIM_SPEED, dur, dt=dt, raise_on_failure=False,
+                        integrator=integrator,
+                    )  # fmt: skip
+                    walls.append(time.perf_counter() - t0)
+                    cpus.append(time.thread_time() - c0)
+                wall = float(np.median(walls))
+                cpu = float(np.median(cpus))
                 sim_t = float(res.t[-1])
                 rows.append(
                     dict(
