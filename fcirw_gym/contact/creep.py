@@ -45,7 +45,7 @@ POLACH_KA = 1.0
 POLACH_KS = 1.0
 
 
-# _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_interp).
+# _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_track_rows).
 @njit(cache=True, _nrt=False)
 def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     c = math.sqrt(a * b)

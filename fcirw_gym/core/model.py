@@ -204,19 +204,6 @@ MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not fo
 # Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
 # reference counting): otherwise every call does an atomic incref/decref per array argument,
 # ~10 % of a step in perf (docs/performance.md).
-@njit(cache=True, _nrt=False, inline="always")
-def _interp(values, x0, dx, x, col):
-    n = values.shape[0]
-    f = (x - x0) / dx
-    if f <= 0.0:
-        return values[0, col]
-    if f >= n - 1:
-        return values[n - 1, col]
-    i = int(f)
-    w = f - i
-    return values[i, col] * (1.0 - w) + values[i + 1, col] * w
-
-
 @njit(cache=True, _nrt=False)
 def _track_rows(trk, ts0, tds, s_at, rows):
     """Interpolate the track table at each position in s_at into rows (k, N_TRACK_COLUMNS)."""

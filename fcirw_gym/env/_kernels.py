@@ -85,7 +85,7 @@ def _lookup(trk, n, ts0, tds, s, rows, k):
     rows[k, 1] = trk[i, 1] * (1.0 - w) + trk[i + 1, 1] * w
 
 
-# _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_interp).
+# _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_track_rows).
 @njit(cache=True, _nrt=False)
 def observe_row(x, ws, body, cmd, trk, n, ts0, tds, fs, cfg, scales, rows, o):
     """Clean scaled observation of one car into o (float64), as _engine.observe.
