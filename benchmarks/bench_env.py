@@ -48,7 +48,7 @@ class _PhysicsClock:
 
         clock = self
         sim_cls = runner.Simulation
-        adv, out, period = sim_cls.advance, sim_cls.compute_outputs, sim_cls.control_period
+        adv, out = sim_cls.advance, sim_cls.compute_outputs
 
         def advance(self: Any, n: int) -> Any:
             t = time.perf_counter()
@@ -61,14 +61,7 @@ class _PhysicsClock:
             out(self)
             clock.seconds += time.perf_counter() - t
 
-        def control_period(self: Any, cmd: Any, n: int) -> Any:
-            t = time.perf_counter()
-            r = period(self, cmd, n)
-            clock.seconds += time.perf_counter() - t
-            return r
-
-        undo = [(sim_cls, "advance", adv), (sim_cls, "compute_outputs", out),
-                (sim_cls, "control_period", period)]  # fmt: skip
+        undo = [(sim_cls, "advance", adv), (sim_cls, "compute_outputs", out)]
         for cls in (vector_env.FCIRWVectorEnv,):
             phys = cls.__dict__["_advance"]
 
@@ -80,7 +73,6 @@ class _PhysicsClock:
             cls._advance = timed  # type: ignore[method-assign]
             undo.append((cls, "_advance", phys))
         sim_cls.advance, sim_cls.compute_outputs = advance, compute_outputs
-        sim_cls.control_period = control_period
         self._undo = undo
 
     def uninstall(self) -> None:

@@ -213,23 +213,13 @@ class Simulation:
         return status, done
 
     def control_period(self, normal_force_cmd: np.ndarray, n_steps: int) -> tuple[int, int]:
-        """One control period at constant speed: set_inputs(normal_force_cmd, 0.0),
-        advance(n_steps) and compute_outputs() in one call (the environments' step; the same
-        numbers, with the exponential kernel called directly). Returns advance's (status,
-        steps_done)."""
-        u = self.u
-        u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = normal_force_cmd
-        u[M.U_ACCEL] = 0.0
-        tab = self._tab
-        args = (self.x, u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-                self.track.s0, self.track.ds)  # fmt: skip
-        if self._exponential:  # the kernel leaves the outputs at the final state
-            status, done = M.advance_etdrk4(*args, self.dt, n_steps, self._y_limit, self._ws,
-                                            self.wheel_out, self.ws_out, self.body_out)  # fmt: skip
-        else:
-            status, done = M.advance_ws(*args, self.dt, n_steps, self._y_limit, self._ws)
-            M.outputs(*args, self.wheel_out, self.ws_out, self.body_out, self._ws)
-        self.t += done * self.dt
+        """One control period at constant speed, the environments' step: set_inputs(
+        normal_force_cmd, 0.0), advance(n_steps) and the outputs at its end (the exponential
+        kernel leaves them; RK4 computes them after). Returns advance's (status, steps_done)."""
+        self.set_inputs(normal_force_cmd, 0.0)
+        status, done = self.advance(n_steps)
+        if not self._exponential:
+            self.compute_outputs()
         return status, done
 
     def compute_outputs(self) -> None:
