@@ -172,8 +172,10 @@ def test_branch_free_atan_equals_libm():
 
 def test_vectorised_polach_equals_the_scalar_law():
     """creep_wheels_polach (the vehicle's eight wheels in one vectorised loop) gives what
-    creep_force_ks gives wheel by wheel, within 1e-13 relative of the force scale, including
-    unloaded wheels, zero creepage, pure spin and full saturation."""
+    creep_force_ks gives wheel by wheel (both evaluate _polach_point; the law itself is held by
+    the slope, saturation and FASTSIM-band tests above, its atan by the test before), within
+    1e-13 relative of the force scale, including unloaded wheels, zero creepage, pure spin and
+    full saturation."""
     from fcirw_gym.contact import creep as C
 
     @njit(error_model="numpy")

@@ -87,49 +87,61 @@ def polach_spin_factor(a_over_b):
     return 1.0 + 6.3 * (1.0 - math.exp(-a_over_b))
 
 
-@njit(cache=True, _nrt=False)
-def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
+@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+def _polach_point(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
+    """(Tx, Ty, Mz) [N, N, N m] of Polach's law at one contact (creepages [-], spin [1/m], a, b
+    [m], normal_load [N], shear_modulus [Pa], Kalker's C11..C33 and the spin factor ks [-]);
+    zeros without load or creepage. Branch-free (selects, atan_nonneg instead of the library's
+    atan), so that creep_wheels_polach's loop of it vectorises; error_model numpy: the selects
+    compute divisions by zero whose results they do not take."""
     mun = mu * normal_load
-    if mun <= 0.0:
-        return 0.0, 0.0, 0.0
+    loaded = normal_load > 0.0 and a > 0.0 and b > 0.0 and mun > 0.0
     # Spin enlarges the lateral creep used for saturation only when it adds to it (Polach 1999).
-    syc = xi_y
-    if abs(xi_y + spin * a) > abs(xi_y):
-        syc = xi_y + spin * a
+    alt = xi_y + spin * a
+    syc = alt if abs(alt) > abs(xi_y) else xi_y
     sc = math.sqrt(xi_x * xi_x + syc * syc)
-    if sc <= 0.0:
-        return 0.0, 0.0, 0.0
     s = math.sqrt(xi_x * xi_x + xi_y * xi_y)
-    cj = 0.0
-    if s > 0.0:
-        cj = math.sqrt((c11 * xi_x / s) ** 2 + (c22 * xi_y / s) ** 2)
+    gx = c11 * xi_x / s
+    gy = c22 * xi_y / s
+    cj = math.sqrt(gx * gx + gy * gy) if s > 0.0 else 0.0
     # Gradient of tangential stress in the adhesion area, eps = (2/3) C pi a^2 b s / (mu N),
     # C = (3/8) G/a * cj  =>  eps = pi G a b cj sc / (4 mu N).
     ep = math.pi * shear_modulus * a * b * cj * sc / (4.0 * mun)
     ka = POLACH_KA * ep
-    f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + math.atan(POLACH_KS * ep))
+    f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + atan_nonneg(POLACH_KS * ep))
     # Spin part of the lateral force; ks = polach_spin_factor(a / b).
     epm = 8.0 * b * math.sqrt(a * b) * shear_modulus * c23 * abs(syc) / (3.0 * ks * mun)
     de = (epm * epm - 1.0) / (epm * epm + 1.0)
     t = 1.0 - de * de  # in [0, 1]: t ** 1.5 as t * sqrt(t), a tenth of pow's cost
-    km = epm * (-(de**3) / 3.0 + de * de / 2.0 - 1.0 / 6.0) + t * math.sqrt(t) / 3.0
+    km = epm * (-(de * de * de) / 3.0 + de * de / 2.0 - 1.0 / 6.0) + t * math.sqrt(t) / 3.0
     fys = 9.0 / 16.0 * a * mun * ks * km  # times spin / sc below
     tx = -f * xi_x / sc
     ty = -(f * xi_y + fys * spin) / sc
-    # Spin moment: linear, scaled like the creep force (Polach defines none).
+    # Spin moment: linear, scaled like the creep force (Polach defines none); for pure spin by
+    # the spin force's saturation (fys / sc |spin| against the linear).
     c = math.sqrt(a * b)
     mz_lin = -shear_modulus * c * c * c * (-c23 * xi_y + c * c33 * spin)
     f_lin = shear_modulus * a * b * cj * sc
-    if f_lin > 0.0:
-        scale = min(f / f_lin, 1.0)
-    else:
-        # pure spin: scale by the spin-force saturation (fys/sc * |spin| vs linear)
-        fy_lin = shear_modulus * c * c * c * c23 * abs(spin)
-        scale = min(fys * abs(spin) / sc / fy_lin, 1.0) if fy_lin > 0.0 else 0.0
-    return tx, ty, scale * mz_lin
+    fy_lin = shear_modulus * c * c * c * c23 * abs(spin)
+    spin_scale = min(fys * abs(spin) / sc / fy_lin, 1.0) if fy_lin > 0.0 else 0.0
+    scale = min(f / f_lin, 1.0) if f_lin > 0.0 else spin_scale
+    ok = loaded and sc > 0.0
+    return (tx if ok else 0.0), (ty if ok else 0.0), (scale * mz_lin if ok else 0.0)
 
 
-# Rows of creep_wheels' array W (one column per wheel): the inputs, then the outputs.
+@njit(cache=True, _nrt=False, error_model="numpy")
+def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
+    """Polach's law at one contact (_polach_point; its own error model, see there)."""
+    return _polach_point(
+        xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks
+    )
+
+
+# Rows of the wheel arrays W of hertz_semi_axes_wheels and creep_wheels_polach (one column per
+# wheel): creepages xi_x, xi_y [-] and spin [1/m]; semi-axes a, b [m] (per N^(1/3) before
+# hertz_semi_axes_wheels); normal load N [N]; Kalker's C11..C33 and Polach's spin factor [-];
+# then the outputs Tx, Ty [N] and Mz [N m] on the wheel (the sign convention of the module
+# docstring); and a scratch row for the cube root [N^(1/3)].
 (CW_XI_X, CW_XI_Y, CW_SPIN, CW_A, CW_B, CW_N, CW_C11, CW_C22, CW_C23, CW_C33, CW_KS, CW_TX, CW_TY,
  CW_MZ, CW_ROOT) = range(15)  # fmt: skip
 N_CW = 15
@@ -194,12 +206,10 @@ def hertz_semi_axes_wheels(W, n_wheels):
 
 @njit(cache=True, _nrt=False, error_model="numpy")
 def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
-    """Polach's law (as _polach, with atan_nonneg) for the wheels in the columns 0..n_wheels-1
-    of W (rows CW_*): the inputs in, (Tx, Ty, Mz) out into rows CW_TX, CW_TY, CW_MZ; zeros for
-    a wheel without load or ellipse. Written without branches and library calls other than
-    sqrt, so that LLVM vectorises the loop over the wheels (a vehicle's eight contacts in two
-    AVX2 iterations: ~2.8x faster than eight calls; the results within a few 1e-16 relative).
-    error_model numpy: the selects compute divisions by zero whose results they do not take.
+    """Polach's law (_polach_point) for the wheels in the columns 0..n_wheels-1 of W (rows
+    CW_*): the inputs in, (Tx, Ty, Mz) out into rows CW_TX, CW_TY, CW_MZ. The point form has no
+    branches and no library calls but sqrt, so LLVM vectorises this loop over the wheels (a
+    vehicle's eight contacts in two AVX2 iterations: ~2.8x faster than eight calls).
     n_wheels must not be a constant LLVM can see below 16: it does not vectorise a loop it knows
     to be that short when the loop needs run-time overlap checks (the vehicle code passes 8 in
     a form it cannot fold)."""
@@ -215,35 +225,9 @@ def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
         c23 = W[CW_C23, j]
         c33 = W[CW_C33, j]
         ks = W[CW_KS, j]
-        mun = mu * n_load
-        loaded = n_load > 0.0 and a > 0.0 and b > 0.0 and mun > 0.0
-        alt = xi_y + spin * a
-        syc = alt if abs(alt) > abs(xi_y) else xi_y
-        sc = math.sqrt(xi_x * xi_x + syc * syc)
-        s = math.sqrt(xi_x * xi_x + xi_y * xi_y)
-        gx = c11 * xi_x / s
-        gy = c22 * xi_y / s
-        cj = math.sqrt(gx * gx + gy * gy) if s > 0.0 else 0.0
-        ep = math.pi * shear_modulus * a * b * cj * sc / (4.0 * mun)
-        ka = POLACH_KA * ep
-        f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + atan_nonneg(POLACH_KS * ep))
-        epm = 8.0 * b * math.sqrt(a * b) * shear_modulus * c23 * abs(syc) / (3.0 * ks * mun)
-        de = (epm * epm - 1.0) / (epm * epm + 1.0)
-        t = 1.0 - de * de
-        km = epm * (-(de * de * de) / 3.0 + de * de / 2.0 - 1.0 / 6.0) + t * math.sqrt(t) / 3.0
-        fys = 9.0 / 16.0 * a * mun * ks * km
-        tx = -f * xi_x / sc
-        ty = -(f * xi_y + fys * spin) / sc
-        c = math.sqrt(a * b)
-        mz_lin = -shear_modulus * c * c * c * (-c23 * xi_y + c * c33 * spin)
-        f_lin = shear_modulus * a * b * cj * sc
-        fy_lin = shear_modulus * c * c * c * c23 * abs(spin)
-        spin_scale = min(fys * abs(spin) / sc / fy_lin, 1.0) if fy_lin > 0.0 else 0.0
-        scale = min(f / f_lin, 1.0) if f_lin > 0.0 else spin_scale
-        ok = loaded and sc > 0.0
-        W[CW_TX, j] = tx if ok else 0.0
-        W[CW_TY, j] = ty if ok else 0.0
-        W[CW_MZ, j] = scale * mz_lin if ok else 0.0
+        W[CW_TX, j], W[CW_TY, j], W[CW_MZ, j] = _polach_point(
+            xi_x, xi_y, spin, a, b, n_load, mu, shear_modulus, c11, c22, c23, c33, ks
+        )
 
 
 @njit(cache=True, _nrt=False)

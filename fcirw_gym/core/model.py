@@ -189,7 +189,10 @@ LIN_F22 = 6  # (f22_L + f22_R) / V, f22 = G a b C22 [N s/m]
 LIN_STICK_L, LIN_STICK_R = 7, 8  # 1.0 while that wheel's friction pair sticks (FCIRW)
 LIN_SIZE = 9
 # The wheels' contact, one column per wheel (2 i + side), rows: creep.CW_* (the creep law's
-# inputs and outputs), then WC_R.. (per wheel) and WC_FY_WS.. (per wheelset, columns 0..3).
+# inputs and outputs), then per wheel the rolling radius [m], contact angle [rad], contact
+# point's lateral position [m], vertical load Q [N], cos and sin of the contact angle, and per
+# wheelset (columns 0..3) the primary suspension's lateral force [N] and yaw moment [N m] on
+# it and the half distance b0 between its contact points [m].
 GEN_W0 = GEN_LIN0 + 4 * LIN_SIZE
 (WC_R, WC_DELTA, WC_YC, WC_Q, WC_COSD, WC_SIND, WC_FY_WS, WC_MZ_WS,
  WC_B0) = range(N_CW, N_CW + 9)  # fmt: skip
@@ -344,7 +347,7 @@ def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, i_wheel, i_aux, r_d, r_fw,
 def _actuator_rate(x, u, P, i):
     """d/dt of wheelset i's friction-pair normal force [N/s]: the command bounded to
     [0, N_max], a first-order lag, the rate limit. The only part of rhs that depends on the
-    normal-force commands (advance_etdrk4 relies on that to reuse outputs()' derivative)."""
+    normal-force commands (advance_etdrk4 relies on that to reuse the outputs' derivative)."""
     cmd = min(P[P_N_MAX], max(0.0, u[U_NORMAL_CMD0 + i]))
     rate = (cmd - x[NORMAL0 + i]) / P[P_ACT_TAU]
     return min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
@@ -914,7 +917,7 @@ N_MODES = 5
 N_AT = N_STATE + N_INPUTS + N_PARAMS + 6
 WS_FLOAT_PARTS = (
     # [1.0 once initialised, the step h it was built for, 1.0 while "stages"[0] holds dx/dt at
-    # the point saved in "at" (outputs() leaves it there)]; zero: start afresh
+    # the point saved in "at" (every advance_etdrk4 call leaves it there)]; zero: start afresh
     ("hdr", (3,)),
     ("held", (4, 3)),  # each block's (mode, f11 left, f11 right) when last built
     ("held_lat", (4,)),  # the lateral rates when last set
@@ -928,7 +931,7 @@ WS_FLOAT_PARTS = (
     ("on_l", (N_MODES, 2)),  # left wheel's creep acts on cluster j
     ("on_r", (N_MODES, 2)),
     ("n_cl", (N_MODES,)),  # clusters per mode (as floats)
-    ("at", (N_AT,)),  # outputs()' point: x, u, P, (cy0, cdy, ts0, tds, table rows, track rows)
+    ("at", (N_AT,)),  # that point: x, u, P, (cy0, cdy, ts0, tds, table rows, track rows)
     # scratch:
     ("stages", (8, N_STATE)),  # k1..k4, the stage states xa, xb, xc, the step's start
     ("wo", (8, N_WHEEL_OUT)),  # rhs's outputs (unused while stepping)
@@ -1385,9 +1388,9 @@ def advance_etdrk4(
     for m in range(N_MODES):
         n_cl[m] = int(n_cl_f[m])
     ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
-    # The first stage's derivative is what outputs() computed at the end of the previous call
-    # (k1 is its scratch row) when nothing but the normal-force commands changed since: one rhs
-    # call less per control period. rhs's scratch gen then also holds that call's linear-part
+    # The first stage's derivative is what the previous call's outputs evaluation left in k1
+    # when nothing but the normal-force commands changed since: one rhs call less per control
+    # period. rhs's scratch gen then also holds that call's linear-part
     # inputs, as a fresh call would leave them.
     reuse = hdr[2] == 1.0 and _at_point(
         sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
@@ -1444,7 +1447,6 @@ def advance_etdrk4(
             done = step + (st == 2)
             break
     # The outputs at the final state; their derivative stays in k1 for the next call.
-    ss[0] = np.nan  # rhs's track rows: a caller may pass another track next time
     rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wheel_out, ws_out, body_out, x.shape[0] > 0,
         rows, ss, crow, gen)  # fmt: skip
     _save_point(sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0])
@@ -1486,8 +1488,9 @@ def _save_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
 
 @njit(cache=True, _nrt=False)
 def _at_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
-    """Whether outputs() saved exactly this point in at (x, the acceleration input, P, the
-    tables' grids; the normal-force commands may differ: only _actuator_rate reads them).
+    """Whether the last outputs evaluation (the end of advance_etdrk4) saved exactly this point
+    in at (x, the acceleration input, P, the tables' grids; the normal-force commands may
+    differ: only _actuator_rate reads them).
     The tables' contents are not compared: a new track or table means reset_workspace."""
     for k in range(N_STATE):
         if at[k] != x[k]:
