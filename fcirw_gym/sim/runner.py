@@ -321,7 +321,7 @@ def simulate(
     tab = sim._tab
     x, u, dt, y_limit, ws = sim.x, sim.u, sim.dt, sim._y_limit, sim._ws
     common = (u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, track.s0, track.ds)
-    exponential = int(sim.params[M.P_SCHEME]) == M.SCHEME_ETDRK4
+    exponential = sim._exponential
     advance_etdrk4, outputs = M.advance_etdrk4, M.outputs
 
     def record(k: int, fresh: bool = False) -> None:
