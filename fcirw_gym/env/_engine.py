@@ -687,6 +687,24 @@ def map_action(r: Resolved, action: Any, n_max: float, batch: int | None = None)
     return out[0] if batch is None else out
 
 
+def map_action_into(r: Resolved, action: Any, n_max: float, cmd: np.ndarray, u: np.ndarray) -> None:
+    """One car's map_action into cmd (1, 4) and into the core's inputs u (the normal-force
+    commands, zero acceleration): one compiled call for what the action space samples, the
+    checks of map_action for anything else."""
+    if (
+        type(action) is np.ndarray
+        and action.shape == (r.n_actions,)
+        and (action.dtype == np.float32 or action.dtype == np.float64)
+    ):
+        if not K.map_action_into(action, r.action_map, n_max, cmd, u):
+            raise ValueError(f"action contains NaN or infinity: {action.tolist()}")
+        return
+    c = map_action(r, action, n_max)
+    cmd[0] = c
+    u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = c
+    u[M.U_ACCEL] = 0.0
+
+
 def command_to_action(cmd: float | Sequence[float], n_max: float) -> np.ndarray:
     """Inverse of the action map: the action that commands cmd [N]."""
     return np.asarray(cmd, dtype=float) / (0.5 * n_max) - 1.0
@@ -752,6 +770,7 @@ class Batch:
         )
         self.noise = np.ascontiguousarray(r.noise, dtype=np.float64)
         self._no_noise = np.zeros((0, r.n_obs))
+        self.work = np.empty(K.WORK_N + r.n_obs)  # the kernels' scratch
 
     # The query points of the track lookup: car, bogie 1, bogie 2, preview.
     def _query(self, X: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -788,7 +807,7 @@ class Batch:
         rows = np.arange(len(idx), dtype=np.int64)
         K.clean_obs(
             rows, idx, X, ws_out, body_out, self.prev_cmd, trk[0], trk[1], trk[2], trk[3],
-            self.fs, self.cfg, self.scales, out,
+            self.fs, self.cfg, self.scales, out, self.work,
         )  # fmt: skip
         return out
 
@@ -812,9 +831,31 @@ class Batch:
         K.post_step(
             rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0, trk[0], trk[1],
             trk[2], trk[3], self.fs, self.is_, self.prev_cmd, self.history, self.cfg,
-            self.scales, self.noise_draws(idx, rngs), self.noise, obs, F, FL,
+            self.scales, self.noise_draws(idx, rngs), self.noise, self.work, obs, F, FL,
         )  # fmt: skip
+        return self._yq_messages(rows, len(idx), status, F, FL)
+
+    def bind_step(self, rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0,
+                  trk):  # fmt: skip
+        """``step`` with every argument but rngs, obs, F and FL bound now: a callable
+        (rngs, obs, F, FL) -> messages, for a caller that passes the same arrays every step
+        (the single environment, whose arrays change in place); bind again after replacing
+        any of them."""
+        head = (rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0, trk[0],
+                trk[1], trk[2], trk[3], self.fs, self.is_, self.prev_cmd, self.history, self.cfg,
+                self.scales)  # fmt: skip
+        tail = (self.noise, self.work)
+        kernel = K.post_step
         m = len(idx)
+
+        def step(rngs: list, obs: np.ndarray, F: np.ndarray, FL: np.ndarray) -> dict[int, str]:
+            kernel(*head, self.noise_draws(idx, rngs), *tail, obs, F, FL)
+            return self._yq_messages(rows, m, status, F, FL)
+
+        return step
+
+    def _yq_messages(self, rows, m, status, F, FL) -> dict[int, str]:
+        """The derailment-risk messages {j: text} of the cars that ended by Y/Q alone."""
         yqt = K.block(FL, m, K.FL_YQ_TERM)
         # One car (the single environment) needs its flag, not a reduction.
         if not (FL[K.FL_YQ_TERM] if m == 1 else yqt.any()):
@@ -920,39 +961,47 @@ def info_arrays(F: np.ndarray, FL: np.ndarray, names: np.ndarray, fail: np.ndarr
     }
 
 
-def info_row_fast(F: np.ndarray, FL: np.ndarray, name: str, failure: str) -> dict[str, Any]:
-    """info_row(info_arrays(F, FL, ...), 0) for one car (m = 1: the flat buffers are its row).
-    The arrays are views of F and FL, which the caller allocates afresh every step, so no two
-    steps or keys share memory and no copy is needed."""
+def step_row(
+    F: np.ndarray, FL: np.ndarray, name: str, failure: str
+) -> tuple[float, bool, bool, dict[str, Any]]:
+    """One car's (reward, terminated, truncated, info) from its flat info buffers (m = 1: they
+    are its row); info is info_row(info_arrays(F, FL, ...), 0). The arrays are views of F and
+    FL, which the caller allocates afresh every step, so no two steps or keys share memory and
+    no copy is needed."""
     v = F.tolist()
     f = F
-    return {
-        "time": v[K.F_TIME],
-        "distance": v[K.F_DISTANCE],
-        "speed": v[K.F_SPEED],
-        "wear_power": v[K.F_WEAR_POWER],
-        "friction_power": v[K.F_FRICTION_POWER],
-        "y_rel": f[K.F_Y_REL : K.F_Y_REL + 4],
-        "angle_of_attack": f[K.F_ATTACK : K.F_ATTACK + 4],
-        "yq": f[K.F_YQ : K.F_YQ + 8],
-        "yq_max": v[K.F_YQ_MAX],
-        "yq_exceed_time": v[K.F_YQ_EXCEED_TIME],
-        "lateral_force": f[K.F_LATERAL_FORCE : K.F_LATERAL_FORCE + 8],
-        "wheelset_lateral_force": f[K.F_WS_LATERAL_FORCE : K.F_WS_LATERAL_FORCE + 4],
-        "flange_contact": FL[K.FL_FLANGE : K.FL_FLANGE + 4],
-        "normal_force": f[K.F_NORMAL_FORCE : K.F_NORMAL_FORCE + 4],
-        "normal_force_cmd": f[K.F_CMD : K.F_CMD + 4],
-        "curvature": f[K.F_CURVATURE : K.F_CURVATURE + 4],
-        "reward_terms": {
-            "wear": v[K.F_TERM_WEAR],
-            "lateral": v[K.F_TERM_LATERAL],
-            "action_rate": v[K.F_TERM_ACTION_RATE],
-            "friction": v[K.F_TERM_FRICTION],
-            "termination": v[K.F_TERM_TERMINATION],
+    return (
+        v[K.F_REWARD],
+        bool(FL[K.FL_TERMINATED]),
+        bool(FL[K.FL_TRUNCATED]),
+        {
+            "time": v[K.F_TIME],
+            "distance": v[K.F_DISTANCE],
+            "speed": v[K.F_SPEED],
+            "wear_power": v[K.F_WEAR_POWER],
+            "friction_power": v[K.F_FRICTION_POWER],
+            "y_rel": f[K.F_Y_REL : K.F_Y_REL + 4],
+            "angle_of_attack": f[K.F_ATTACK : K.F_ATTACK + 4],
+            "yq": f[K.F_YQ : K.F_YQ + 8],
+            "yq_max": v[K.F_YQ_MAX],
+            "yq_exceed_time": v[K.F_YQ_EXCEED_TIME],
+            "lateral_force": f[K.F_LATERAL_FORCE : K.F_LATERAL_FORCE + 8],
+            "wheelset_lateral_force": f[K.F_WS_LATERAL_FORCE : K.F_WS_LATERAL_FORCE + 4],
+            "flange_contact": FL[K.FL_FLANGE : K.FL_FLANGE + 4],
+            "normal_force": f[K.F_NORMAL_FORCE : K.F_NORMAL_FORCE + 4],
+            "normal_force_cmd": f[K.F_CMD : K.F_CMD + 4],
+            "curvature": f[K.F_CURVATURE : K.F_CURVATURE + 4],
+            "reward_terms": {
+                "wear": v[K.F_TERM_WEAR],
+                "lateral": v[K.F_TERM_LATERAL],
+                "action_rate": v[K.F_TERM_ACTION_RATE],
+                "friction": v[K.F_TERM_FRICTION],
+                "termination": v[K.F_TERM_TERMINATION],
+            },
+            "scenario": name,
+            "failure": failure,
         },
-        "scenario": name,
-        "failure": failure,
-    }
+    )
 
 
 def info_row(info: Mapping[str, Any], k: int) -> dict[str, Any]:

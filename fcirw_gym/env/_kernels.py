@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from fcirw_gym.core import layout as L
+from fcirw_gym.core.model import U_ACCEL, U_NORMAL_CMD0
 from fcirw_gym.sim.track import GRAVITY
 
 # The reference scales (duplicated from _engine to avoid an import cycle; checked there).
@@ -61,6 +62,7 @@ FL_TERMINATED, FL_TRUNCATED, FL_YQ_TERM = range(3)
 FL_FLANGE = 3  # 4
 FL_N = 7
 N_SENSOR = 30
+WORK_N = 8  # the track lookup's (4, 2) rows at the head of the kernels' float scratch
 
 
 def block(buf: np.ndarray, m: int, start: int, width: int = 0) -> np.ndarray:
@@ -159,11 +161,12 @@ def _finite_term(v):
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def clean_obs(rows_, idx, X, ws_out, body_out, prev_cmd, trks, nrows, ts0s, tdss, fs, cfg,
-              scales, out):  # fmt: skip
-    """Clean observations out[j] of cars idx[j] (physics arrays row rows_[j])."""
-    scratch = np.empty((4, 2))
+              scales, out, work):  # fmt: skip
+    """Clean observations out[j] of cars idx[j] (physics arrays row rows_[j]); work: scratch
+    (WORK_N + n_obs,) float64."""
+    scratch = work[:WORK_N].reshape((4, 2))
     for j in range(idx.shape[0]):
         c = idx[j]
         r = rows_[j]
@@ -171,7 +174,7 @@ def clean_obs(rows_, idx, X, ws_out, body_out, prev_cmd, trks, nrows, ts0s, tdss
                     tdss[c], fs[c], cfg, scales, scratch, out[j])  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def deliver(idx, clean, history, noise_z, noise, fresh, out):
     """Push clean[j] into car idx[j]'s delay line and write the delayed, noisy, finished
     observation into out[j] (float32). noise_z (m, n_obs) standard normal draws, or (0, n_obs)
@@ -198,23 +201,23 @@ def deliver(idx, clean, history, noise_z, noise, fresh, out):
             out[j, q] = np.float32(_finish(v))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def post_step(rows_, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0,
               trks, nrows, ts0s, tdss, fs, is_, prev_cmd, history, cfg, scales, noise_z, noise,
-              obs, F, FL):  # fmt: skip
+              work, obs, F, FL):  # fmt: skip
     """Batch.post_step for cars idx (batch slots) whose physics arrays (X, outputs, cmd, status,
     done, e0, f0) are at rows rows_; writes obs, F, FL at row j (the j-th car) and updates the
     cars' episode state (time, steps, last command, Y/Q timer, delay line). F (m * F_N,) and FL
-    (m * FL_N,) are flat, in blocks (see ``block``)."""
+    (m * FL_N,) are flat, in blocks (see ``block``). work: scratch (WORK_N + n_obs,) float64
+    (the caller's, so that the kernel allocates nothing and runs without reference counting)."""
     m = idx.shape[0]
     n_obs = obs.shape[1]
     dt = cfg[C_DT]
     period = cfg[C_PERIOD]
     yq_limit = cfg[C_YQ_LIMIT]
     yq_dur = cfg[C_YQ_DURATION] - 1e-9
-    scratch = np.empty((4, 2))
-    clean = np.empty((1, n_obs))
-    one = np.zeros(1, dtype=np.int64)
+    scratch = work[:WORK_N].reshape((4, 2))
+    clean = work[WORK_N : WORK_N + n_obs].reshape((1, n_obs))
     for j in range(m):
         c = idx[j]
         r = rows_[j]
@@ -242,9 +245,9 @@ def post_step(rows_, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0,
         # observation
         observe_row(x, ws, body_out[r], prev_cmd[c], trks[c], nrows[c], ts0s[c], tdss[c], f,
                     cfg, scales, scratch, clean[0])  # fmt: skip
-        one[0] = c
-        # a runtime False: a literal one would make numba compile deliver a second time
-        deliver(one, clean, history, noise_z[j : j + 1], noise, one[0] < 0, obs[j : j + 1])
+        # idx[j] < 0: a runtime False (a literal one would make numba compile deliver again)
+        deliver(idx[j : j + 1], clean, history, noise_z[j : j + 1], noise, idx[j] < 0,
+                obs[j : j + 1])  # fmt: skip
         # Y/Q (np.max semantics: NaN propagates; then nan -> inf, +-inf -> +-max float)
         ymax = wo[0, L.W_Y_OVER_Q]
         for w in range(1, 8):
@@ -331,4 +334,26 @@ def map_action(a, action_map, n_max, out):
             elif v > 1.0:
                 v = 1.0
             out[k, i] = (v + 1.0) * half
+    return True
+
+
+@njit(cache=True, _nrt=False)
+def map_action_into(a, action_map, n_max, cmd, u):
+    """One car's map_action: cmd[0, i] = (clip(a[action_map[i]], -1, 1) + 1) * (0.5 * n_max),
+    also written into the core's inputs u as the normal-force commands, with zero
+    acceleration. False (nothing written) when a holds a NaN or an infinity."""
+    for q in range(a.shape[0]):
+        if not math.isfinite(a[q]):
+            return False
+    half = 0.5 * n_max
+    for i in range(action_map.shape[0]):
+        v = a[action_map[i]]
+        if v < -1.0:
+            v = -1.0
+        elif v > 1.0:
+            v = 1.0
+        c = (v + 1.0) * half
+        cmd[0, i] = c
+        u[U_NORMAL_CMD0 + i] = c
+    u[U_ACCEL] = 0.0
     return True

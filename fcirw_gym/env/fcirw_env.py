@@ -80,6 +80,10 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         self._batch = E.Batch(self._r, 1)
         self._idx = np.zeros(1, dtype=np.int64)
         self._s1 = _StepArrays()
+        self._n_max = float(self._r.actuator.max_normal_force)
+        self._run_period: Any = None  # bound at reset (Simulation.period_stepper)
+        self._post_step: Any = None  # bound at reset (Batch.bind_step)
+        self._scenario_name = ""
         self.sim: Simulation | None = None
         self.car: E.Car | None = None
         self._renderer: Any = None
@@ -139,6 +143,14 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         trk = self.sim.track
         self._trk = (trk.values[None], np.array([trk.values.shape[0]]), np.array([trk.s0]),
                      np.array([trk.ds]))  # fmt: skip
+        # The step's two compiled calls with their arrays bound once per episode.
+        sim, s1 = self.sim, self._s1
+        self._run_period = sim.period_stepper(self._r.n_sub)
+        self._post_step = self._batch.bind_step(
+            s1.rows, self._idx, X, sim.wheel_out[None], sim.ws_out[None], sim.body_out[None],
+            s1.cmd, s1.status, s1.done, s1.e0, s1.f0, self._trk,
+        )  # fmt: skip
+        self._scenario_name = car.scenario.name
         clean = self._batch.clean_obs(
             self._idx, X, self.sim.ws_out[None], self.sim.body_out[None], self._trk
         )
@@ -158,36 +170,34 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(
         self, action: np.ndarray
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self.sim is None or self.car is None:
+        run = self._run_period
+        if run is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        cmd = E.map_action(self._r, action, self.max_normal_force)
         sim = self.sim
-        x = sim.x
         s1 = self._s1
+        E.map_action_into(self._r, action, self._n_max, s1.cmd, sim.u)
+        x = sim.x
         s1.e0[0] = x[L.WEAR_ENERGY]
         s1.f0[0] = x[L.FRICTION_ENERGY]
-        # accel = 0: constant speed, exactly what simulate() feeds for a constant speed.
-        status, done = sim.control_period(cmd, self._r.n_sub)
+        # u's acceleration is 0: constant speed, exactly what simulate() feeds for a constant
+        # speed.
+        status, done = run()
         s1.status[0] = status
         s1.done[0] = done
-        s1.cmd[0] = cmd
-        obs, F, FL = s1.fresh(self._r.n_obs)
-        msgs = self._batch.step(
-            s1.rows, self._idx, sim.x[None], sim.wheel_out[None], sim.ws_out[None],
-            sim.body_out[None], s1.cmd, s1.status, s1.done, s1.e0, s1.f0, self._trk,
-            [self.np_random], obs, F, FL,
-        )  # fmt: skip
+        obs = np.empty((1, self._r.n_obs), dtype=np.float32)
+        F = np.empty(E.K.F_N)
+        FL = np.empty(E.K.FL_N, dtype=bool)
+        msgs = self._post_step([self.np_random], obs, F, FL)
         failure = ""
         if status != 0:
-            failure = failure_message(status, sim.x, sim.t, sim.vehicle.y_limit)
+            failure = failure_message(status, x, sim.t, sim.vehicle.y_limit)
         elif msgs:
             failure = msgs[0]
-        info = E.info_row_fast(F, FL, self.car.scenario.name, failure)
+        reward, terminated, truncated, info = E.step_row(F, FL, self._scenario_name, failure)
         self._last_info = info
         if self.render_mode == "human":
             self.render()
-        return (obs[0], F[E.K.F_REWARD].item(), bool(FL[E.K.FL_TERMINATED]),
-                bool(FL[E.K.FL_TRUNCATED]), info)  # fmt: skip
+        return obs[0], reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -208,7 +218,8 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 class _StepArrays:
-    """The single environment's reusable one-car input arrays of ``Batch.step``."""
+    """The single environment's reusable one-car input arrays of ``Batch.step`` (bound to the
+    step's kernels at every reset; changed in place)."""
 
     def __init__(self) -> None:
         self.rows = np.zeros(1, dtype=np.int64)
@@ -217,9 +228,3 @@ class _StepArrays:
         self.done = np.zeros(1, dtype=np.int64)
         self.e0 = np.zeros(1)
         self.f0 = np.zeros(1)
-
-    @staticmethod
-    def fresh(n_obs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """New output arrays (returned to the caller, so not reused)."""
-        return (np.empty((1, n_obs), dtype=np.float32), np.empty(E.K.F_N),
-                np.empty(E.K.FL_N, dtype=bool))  # fmt: skip

@@ -222,6 +222,40 @@ class Simulation:
             self.compute_outputs()
         return status, done
 
+    def period_stepper(self, n_steps: int) -> Callable[[], tuple[int, int]]:
+        """A callable doing ``advance(n_steps)`` with fresh outputs after it, at the inputs ``u``
+        holds when it is called (the environments write their commands into ``u`` first).
+
+        It is bound to the arrays this Simulation holds now (x, u, params, the contact and
+        track tables, the workspace, the outputs; changed in place they are seen), so a loop
+        that calls it every control period skips advance's per-call argument packing; take a
+        new one after assigning any of those attributes."""
+        if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 0):
+            raise ValueError(f"n_steps = {n_steps!r} is not allowed: must be an integer >= 0")
+        tab = self._tab
+        args = (self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
+                self.track.s0, self.track.ds, self.dt, int(n_steps), self._y_limit,
+                self._ws)  # fmt: skip
+        dt = self.dt
+        if self._exponential:
+            kernel = M.advance_etdrk4
+            full = (*args, self.wheel_out, self.ws_out, self.body_out)
+
+            def step() -> tuple[int, int]:
+                status, done = kernel(*full)
+                self.t += done * dt
+                return status, done
+
+        else:
+
+            def step() -> tuple[int, int]:
+                status, done = M.advance_ws(*args)
+                self.t += done * dt
+                self.compute_outputs()
+                return status, done
+
+        return step
+
     def compute_outputs(self) -> None:
         tab = self._tab
         M.outputs(
