@@ -482,3 +482,36 @@ def test_map_action_equals_reference() -> None:
             with pytest.raises(ValueError) as e2:
                 ref_map_action(r, bad, 20000.0)
             assert str(e1.value) == str(e2.value)
+
+
+def test_map_action_into_equals_reference() -> None:
+    """The single environment's map_action_into (one compiled call into cmd and the core's
+    inputs) gives the reference's commands bit for bit, zero acceleration, and the reference's
+    errors, for the fast path's float arrays and the checked path's other forms alike."""
+    rng = np.random.default_rng(5)
+    for mode in E.ACTION_MODES:
+        r = E.resolve({"action_mode": mode})
+        n = r.n_actions
+        strided = rng.uniform(-2, 2, 2 * n)[::2]
+        for a in (rng.uniform(-2, 2, n), rng.uniform(-2, 2, n).astype(np.float32), strided,
+                  [-0.75] * n, np.array([-0.0] * n), rng.integers(-2, 3, n),
+                  np.array([1.5, -3.0, 0.25, 1.0])[:n]):  # fmt: skip
+            cmd = np.full((1, 4), np.nan)
+            u = np.full(M.N_INPUTS, np.nan)
+            E.map_action_into(r, a, 20000.0, cmd, u)
+            want = ref_map_action(r, a, 20000.0)
+            assert_same(cmd[0], want)
+            assert_same(u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4], want)
+            assert u[M.U_ACCEL] == 0.0
+        for bad in (np.full(n, np.nan), np.full(n, np.inf, dtype=np.float32), np.zeros(n + 1),
+                    np.zeros((2, n))):  # fmt: skip
+            cmd = np.zeros((1, 4))
+            u = np.zeros(M.N_INPUTS)
+            with pytest.raises(ValueError) as e1:
+                E.map_action_into(r, bad, 20000.0, cmd, u)
+            with pytest.raises(ValueError) as e2:
+                ref_map_action(r, bad, 20000.0)
+            assert str(e1.value) == str(e2.value)
+            assert not cmd.any() and not u.any()  # nothing written on an error
+        with pytest.raises(ValueError, match="action must be a real numeric array"):
+            E.map_action_into(r, ["x"] * n, 20000.0, cmd, u)

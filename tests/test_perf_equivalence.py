@@ -190,3 +190,29 @@ def test_control_period_equals_its_three_steps(integrator, track):
     assert np.array_equal(a.x, b.x) and a.t == b.t
     assert np.array_equal(a.wheel_out, b.wheel_out) and np.array_equal(a.ws_out, b.ws_out)
     assert np.array_equal(a.body_out, b.body_out)
+
+
+@pytest.mark.parametrize("integrator", ["etdrk4", "rk4"])
+def test_period_stepper_equals_control_period(integrator, track):
+    """Simulation.period_stepper (the single environment's step, bound once) is advance with
+    fresh outputs at the inputs u holds: control_period's state, time and outputs bit for bit;
+    it sees the bound arrays changed in place; n_steps is checked."""
+    veh = _vehicle("fcirw")
+    cmds = np.random.default_rng(6).uniform(0.0, veh.params[M.P_N_MAX], (20, 4))
+    a = Simulation(veh, track, speed=50.0, integrator=integrator)
+    b = Simulation(veh, track, speed=50.0, integrator=integrator)
+    run = b.period_stepper(6)
+    for k, cmd in enumerate(cmds):
+        if k == 10:  # an in-place change of the bound state is seen
+            a.x[M.WS0] += 1e-4
+            b.x[M.WS0] += 1e-4
+        assert a.control_period(cmd, 6) == (0, 6)
+        b.u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd
+        b.u[M.U_ACCEL] = 0.0
+        assert run() == (0, 6)
+    assert np.array_equal(a.x, b.x) and a.t == b.t
+    assert np.array_equal(a.wheel_out, b.wheel_out) and np.array_equal(a.ws_out, b.ws_out)
+    assert np.array_equal(a.body_out, b.body_out)
+    for bad in (-1, 2.5, "6"):
+        with pytest.raises(ValueError, match="n_steps"):
+            b.period_stepper(bad)
