@@ -45,6 +45,7 @@ from fcirw_gym.contact.table import (
     C23_L,
     C33_L,
     DELTA_L,
+    DELTA_R,
     KS_L,
     N_COLUMNS,
     R_L,
@@ -469,6 +470,12 @@ def rhs(
         y_rel = y_w - T[w, ALIGN]
         vy_rel = vy_w - V * T[w, ALIGN_RATE]
         droll_dy = _contact_row(ctab, cy0, cdy, y_rel, crow)
+        # The contact angles' cos and sin first: their library calls then overlap with the
+        # suspension's arithmetic below instead of delaying the creepages that wait for them.
+        cos_l = math.cos(crow[DELTA_L])
+        sin_l = math.sin(crow[DELTA_L])
+        cos_r = math.cos(crow[DELTA_R])
+        sin_r = math.sin(crow[DELTA_R])
         roll_w = crow[ROLL] + T[w, CROSS_LEVEL]
         vroll_w = droll_dy * vy_rel + V * T[w, CROSS_LEVEL_RATE]
 
@@ -513,8 +520,8 @@ def rhs(
             yc = crow[YC_L + side]
             q = q_l if side == 0 else q_r
             om = x[isp + side]
-            cosd = math.cos(delta)
-            sind = math.sin(delta)
+            cosd = cos_l if side == 0 else cos_r
+            sind = sin_l if side == 0 else sin_r
             inv_cos = 1.0 / cosd
             n_load = q * inv_cos
             Wc[CW_A, c] = crow[A_COEF_L + side]  # times N^(1/3) below
