@@ -301,6 +301,8 @@ def compile_time() -> dict[str, Any]:
     first_vector_step_s (their sum), total_s, process_cpu_s (the process's CPU time, which
     other load inflates less than wall time); compile_s, compile_by_phase_s and
     compile_by_function_s (self time per numba function, >= 0.05 s) split the compiling out.
+    "precompiled": the same on empty caches after ``python -m fcirw_gym.precompile`` (two
+    processes): precompile_s, the first call's figures (first_call) and their sum total_s.
     """
     out: dict[str, Any] = {}
     with (
@@ -321,7 +323,35 @@ def compile_time() -> dict[str, Any]:
             d = json.loads(p.stdout.strip().splitlines()[-1])
             d["process_wall_s"] = wall
             out[label] = d
+    out["precompiled"] = _precompiled_first_call()
     return out
+
+
+def _precompiled_first_call(jobs: int = 2) -> dict[str, Any]:
+    """On empty caches again: ``python -m fcirw_gym.precompile --jobs jobs`` (wall time), then
+    the same first call as compile_time's, which should find everything compiled."""
+    with (
+        tempfile.TemporaryDirectory(prefix="fcirw_numba_cache_") as cache,
+        tempfile.TemporaryDirectory(prefix="fcirw_table_cache_") as tables,
+    ):
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, FCIRW_CACHE_DIR=tables)
+        t0 = time.perf_counter()
+        p = subprocess.run(
+            [sys.executable, "-m", "fcirw_gym.precompile", "--jobs", str(jobs)], env=env,
+            cwd=str(REPO), capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        pre = time.perf_counter() - t0
+        if p.returncode != 0:
+            return {"error": p.stderr.strip().splitlines()[-3:]}
+        p = subprocess.run(
+            [sys.executable, "-c", _FIRST_CALL], env=env, cwd=str(REPO),
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        if p.returncode != 0:
+            return {"error": p.stderr.strip().splitlines()[-3:]}
+        d = json.loads(p.stdout.strip().splitlines()[-1])
+        return {"jobs": jobs, "precompile_s": pre, "first_call": d,
+                "total_s": pre + d["total_s"]}  # fmt: skip
 
 
 def memory(duration: float = 2.0) -> dict[str, float]:

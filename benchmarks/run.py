@@ -146,6 +146,15 @@ def table(r: dict[str, Any]) -> str:
                 f"(+{_f(d.get('first_vector_step_s'), '{:.1f}')} s; {d['total_s']:.1f} s in all, "
                 f"{d.get('compile_s', 0.0):.1f} s compiling) | < 30 s |"
             )
+    pc = c.get("precompiled", {})
+    if "precompile_s" in pc:
+        fc = pc["first_call"]
+        lines.append(
+            f"| first call on empty caches after `python -m fcirw_gym.precompile` ({pc['jobs']} "
+            f"processes): precompile + first call (+ first vector step) | {pc['precompile_s']:.1f}"
+            f" s + {fc['total_s']:.1f} s = {pc['total_s']:.1f} s ({fc.get('compile_s', 0.0):.1f} s"
+            " compiling in the first call) | < 30 s |"
+        )
     mem = r.get("memory")
     if mem:
         lines.append(
