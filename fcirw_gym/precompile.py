@@ -7,17 +7,20 @@ load in about a second. numba compiles on one core, one kernel after another; he
 cut into two independent parts that run in separate processes:
 
 - ``core``: the contact table of the default car (S1002/UIC60, Polach), ``simulate``'s and the
-  environments' stepping kernels (``advance_etdrk4`` with ``rhs``'s call tree, the vector env's
-  ``advance_many``), then one reset and step of each environment;
-- ``env``: first ``advance_etdrk4``'s callees other than ``rhs`` (compiled for its argument
-  types while the other part compiles ``rhs``), then the environments' own kernels
-  (observation, delay line, reward and info, the action map) on small arrays of the real types,
-  and a random scenario's track (its irregularity).
+  environments' stepping kernel (``advance_etdrk4`` and ``rhs``), the vector env's
+  ``advance_many``, then one reset and step of each environment;
+- ``env``: first the stepping kernel's callees (compiled for its argument types, in the order
+  the core part will ask for them), then the environments' own kernels (observation, delay
+  line, reward and info, the action map) on small arrays of the real types, and a random
+  scenario's track (its irregularity).
 
-The ``core`` part is the longer; by the time it reaches the environments, the ``env`` part has
-left their kernels in the cache. Where numba's cache is kept: ``NUMBA_CACHE_DIR`` (else beside
-the sources); the contact tables: ``FCIRW_CACHE_DIR`` (``fcirw_gym.contact.factory``). With a
-filled cache this takes a few seconds and compiles nothing. docs/performance.md has the timings.
+numba looks each kernel up in its cache when a caller first needs it, so a callee the env part
+has finished by then is loaded, not compiled again (one it has not is compiled by both: time
+lost, nothing else). The ``core`` part is the longer; by the time it reaches the environments,
+the ``env`` part has left their kernels in the cache. Where numba's cache is kept:
+``NUMBA_CACHE_DIR`` (else beside the sources); the contact tables: ``FCIRW_CACHE_DIR``
+(``fcirw_gym.contact.factory``). With a filled cache this takes a few seconds and compiles
+nothing. docs/performance.md has the timings.
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ def _core() -> None:
         )
     )
     simulate(veh, build_track([Straight(200.0)]), 50.0, 0.05)
+    # The batch kernel before the environments, whose own kernels the env part is still
+    # compiling at this point.
+    _batch_kernel()
     venv = FCIRWVectorEnv(num_envs=2)
     venv.reset(seed=0)
     venv.step(np.zeros(venv.action_space.shape, dtype=np.float32))
@@ -56,12 +62,16 @@ def _core() -> None:
     env.close()
 
 
-def _integrator_kernels() -> None:
-    """advance_etdrk4's callees other than rhs, compiled (not run) for the types it passes them:
-    C-contiguous views of the workspace (float64, int64, bool), floats and an integer."""
+def _stepping_kernels() -> None:
+    """advance_etdrk4's callees, compiled (not run) for the types it and rhs pass them (views of
+    the workspace: C-contiguous float64, int64 and bool arrays; floats; integers), in the order
+    the core part's compile of advance_etdrk4 reaches them: first rhs's, then those after rhs.
+    The four that advance_etdrk4 calls before rhs are left to the core part, which reaches
+    them a second or two after its start."""
     import numba
     import numpy as np
 
+    from fcirw_gym.contact import creep as C
     from fcirw_gym.core import model as M
 
     def z(*shape: int, dtype: type = np.float64) -> np.ndarray:
@@ -73,19 +83,44 @@ def _integrator_kernels() -> None:
     v, m2, m3 = z(8), z(4, 4), z(4, 4, 4)
     idx, ints, flags = z(4, 4, dtype=np.int64), z(4, dtype=np.int64), z(4, dtype=np.bool_)
     h, n = 1e-3, np.int64(1)
-    build(M._spin_clusters, v, m3, m3, m2, m2, m2, v, m2)
-    build(M._no_linear_part, m2)
-    build(M._etd_weights, h)
+    # rhs's callees
+    build(M._track_rows, m2, h, h, v, m2)
+    build(M._spring_pair, *([h] * 29), v)
+    build(M._contact_row, m2, h, h, h, v)
+    build(C.hertz_semi_axes_wheels, m2, n)
+    build(C.creep_wheels_polach, m2, n, h, h)
+    build(C.creep_force_other, n, *([h] * 12), n, n)
+    build(M._friction_pair, *([h] * 11))
+    # advance_etdrk4's callees after rhs
     build(M._linear_part, v, v, v, v, m3, m3, m3, m3, m2, m2, m2, ints, m2, m2, v, v, m2,
           flags, v, flags)  # fmt: skip
     build(M._modal, v, idx, m3, v)
-    build(M._unmodal, v, v, idx, m3, flags)
     build(M._etd_half, v, v, v, v, v, v, v, h)
+    build(M._unmodal, v, v, idx, m3, flags)
     build(M._etd_third, v, v, v, v, v, v, v, v, v, h)
     build(M._etd_final, v, v, v, v, v, v, v, v, v, v, v, v, v, h)
     build(M._after_step, v, v, h)
-    for kernel in (M._at_point, M._save_point):
-        build(kernel, v, v, v, v, h, h, h, h, n, n)
+    build(M._save_point, v, v, v, v, h, h, h, h, n, n)
+
+
+def _batch_kernel() -> None:
+    """The vector env's advance_many, compiled by a call on two cars it skips (status != 0)."""
+    import numpy as np
+
+    from fcirw_gym.contact.table import N_COLUMNS
+    from fcirw_gym.core import layout as L
+    from fcirw_gym.core import model as M
+    from fcirw_gym.core.batch import advance_many
+
+    B = 2
+    f = np.zeros(B)
+    i = np.full(B, -1, dtype=np.int64)
+    advance_many(
+        0, B, np.zeros((B, L.N_STATE)), np.zeros((B, M.N_INPUTS)), np.zeros((B, M.N_PARAMS)),
+        np.zeros((B, 4, N_COLUMNS)), f, f, np.zeros((B, 4, L.N_TRACK_COLUMNS)), f, f, 1e-3, 1,
+        f, i, i.copy(), np.zeros((B, 8, L.N_WHEEL_OUT)), np.zeros((B, 4, L.N_WS_OUT)),
+        np.zeros((B, 3, L.N_BODY_OUT)), M.new_workspace(B),
+    )  # fmt: skip
 
 
 def _env() -> None:
@@ -95,8 +130,9 @@ def _env() -> None:
     from fcirw_gym.core import model as M
     from fcirw_gym.env import _engine as E
 
-    # First what the core part needs soonest: it reaches these once rhs is compiled.
-    _integrator_kernels()
+    # First what the core part will need soonest (it reaches these while compiling
+    # advance_etdrk4).
+    _stepping_kernels()
     r = E.resolve({})
     rng = np.random.default_rng(0)
     sc = E.draw_scenario(r, rng)

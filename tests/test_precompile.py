@@ -1,6 +1,6 @@
 """fcirw_gym.precompile: its two parts leave nothing for a first run to compile, and the env part
-compiles advance_etdrk4's callees for the very types the core part then asks for (else the core
-part would compile them again and the parallel split would gain nothing)."""
+compiles the stepping kernel's callees for the very types the core part then asks for (else the
+core part would compile them again and the parallel split would gain nothing)."""
 
 from __future__ import annotations
 
@@ -53,9 +53,9 @@ def test_parts_split_the_work_and_leave_nothing_to_compile(tmp_path: Path) -> No
     # The env part took the integrator's callees and the environments' kernels...
     taken = (
         "core.model._linear_part",
-        "core.model._spin_clusters",
         "core.model._etd_final",
-        "core.model._at_point",
+        "core.model._friction_pair",
+        "contact.creep.creep_wheels_polach",
         "env._kernels.post_step",
         "env._kernels.clean_obs",
     )
