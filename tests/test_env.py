@@ -302,3 +302,29 @@ def test_observation_elements_documented() -> None:
     for e in FCIRWEnv().observation_elements:
         assert f"`{e.name}`" in doc, e.name
     json.dumps(env.reward_weights)
+
+
+def test_copies_and_pickles_step_on_their_own_arrays() -> None:
+    """A deep copy or an unpickled copy of a stepping environment continues exactly as the
+    original does, and stepping it leaves the original untouched (the step's bound calls are
+    rebound to the copy's arrays); an environment not yet reset copies too."""
+    import copy
+    import pickle
+
+    env = FCIRWEnv(profile="conical", duration_s=1.0)
+    copy.deepcopy(env)  # before any reset
+    env.reset(seed=3)
+    a = np.full(env.action_space.shape, 0.2, dtype=np.float32)
+    for _ in range(3):
+        env.step(a)
+    for clone in (copy.deepcopy(env), pickle.loads(pickle.dumps(env))):
+        x0 = env.sim.x.copy()
+        got = [clone.step(a) for _ in range(4)]
+        assert np.array_equal(env.sim.x, x0)  # the original did not move
+        saved = copy.deepcopy(env)
+        want = [env.step(a) for _ in range(4)]
+        for g, w in zip(got, want, strict=True):
+            assert np.array_equal(g[0], w[0]) and g[1:4] == w[1:4]
+            assert g[4]["time"] == w[4]["time"]
+            assert np.array_equal(g[4]["y_rel"], w[4]["y_rel"])
+        env = saved

@@ -143,13 +143,7 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         trk = self.sim.track
         self._trk = (trk.values[None], np.array([trk.values.shape[0]]), np.array([trk.s0]),
                      np.array([trk.ds]))  # fmt: skip
-        # The step's two compiled calls with their arrays bound once per episode.
-        sim, s1 = self.sim, self._s1
-        self._run_period = sim.period_stepper(self._r.n_sub)
-        self._post_step = self._batch.bind_step(
-            s1.rows, self._idx, X, sim.wheel_out[None], sim.ws_out[None], sim.body_out[None],
-            s1.cmd, s1.status, s1.done, s1.e0, s1.f0, self._trk,
-        )  # fmt: skip
+        self._bind_step()
         self._scenario_name = car.scenario.name
         clean = self._batch.clean_obs(
             self._idx, X, self.sim.ws_out[None], self.sim.body_out[None], self._trk
@@ -198,6 +192,29 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self.render()
         return obs[0], reward, terminated, truncated, info
+
+    def _bind_step(self) -> None:
+        """Bind the step's two compiled calls to this episode's arrays (once per episode: at
+        reset, and after a copy or unpickling, whose arrays are new ones)."""
+        sim, s1 = self.sim, self._s1
+        assert sim is not None
+        self._run_period = sim.period_stepper(self._r.n_sub)
+        self._post_step = self._batch.bind_step(
+            s1.rows, self._idx, sim.x[None], sim.wheel_out[None], sim.ws_out[None],
+            sim.body_out[None], s1.cmd, s1.status, s1.done, s1.e0, s1.f0, self._trk,
+        )  # fmt: skip
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The bound calls are closures over this object's arrays: a copy binds its own.
+        state = self.__dict__.copy()
+        state["_run_period"] = None
+        state["_post_step"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.sim is not None:
+            self._bind_step()
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
