@@ -213,7 +213,7 @@ class Simulation:
         return status, done
 
     def control_period(self, normal_force_cmd: np.ndarray, n_steps: int) -> tuple[int, int]:
-        """One control period at constant speed, the environments' step: set_inputs(
+        """One control period at constant speed (a controller's step): set_inputs(
         normal_force_cmd, 0.0), advance(n_steps) and the outputs at its end (the exponential
         kernel leaves them; RK4 computes them after). Returns advance's (status, steps_done)."""
         self.set_inputs(normal_force_cmd, 0.0)
