@@ -169,7 +169,10 @@ def run_part(name: str) -> None:
     """Compile one part (``core`` or ``env``) in this process."""
     if name not in PARTS:
         raise ValueError(f"part = {name!r} is not allowed; valid: {list(PARTS)}")
-    _core() if name == "core" else _env()
+    if name == "core":
+        _core()
+    else:
+        _env()
 
 
 def default_jobs() -> int:

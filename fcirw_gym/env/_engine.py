@@ -828,12 +828,9 @@ class Batch:
         rows (see ``_kernels.post_step``): fills obs (float32) at row j for the j-th car and the
         flat info buffer F (m * F_N) and flags FL (m * FL_N). Returns the derailment-risk
         messages {j: text} of the cars that ended by Y/Q alone."""
-        K.post_step(
-            rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0, trk[0], trk[1],
-            trk[2], trk[3], self.fs, self.is_, self.prev_cmd, self.history, self.cfg,
-            self.scales, self.noise_draws(idx, rngs), self.noise, self.work, obs, F, FL,
-        )  # fmt: skip
-        return self._yq_messages(rows, len(idx), status, F, FL)
+        bound = self.bind_step(rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0,
+                               f0, trk)  # fmt: skip
+        return bound(rngs, obs, F, FL)
 
     def bind_step(self, rows, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0, f0,
                   trk):  # fmt: skip

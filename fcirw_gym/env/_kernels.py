@@ -317,6 +317,17 @@ def post_step(rows_, idx, X, wheel_out, ws_out, body_out, cmd, status, done, e0,
         FL[FL_YQ_TERM * m + j] = yq_term
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _command(v, half):
+    """An action element's normal-force command [N]: (clip(v, -1, 1) + 1) * half, with half =
+    N_max / 2 [N]."""
+    if v < -1.0:
+        v = -1.0
+    elif v > 1.0:
+        v = 1.0
+    return (v + 1.0) * half
+
+
 @njit(cache=True, _nrt=False)
 def map_action(a, action_map, n_max, out):
     """out[k, i] = (clip(a[k, action_map[i]], -1, 1) + 1) * (0.5 * n_max); False (out untouched
@@ -328,12 +339,7 @@ def map_action(a, action_map, n_max, out):
     half = 0.5 * n_max
     for k in range(a.shape[0]):
         for i in range(action_map.shape[0]):
-            v = a[k, action_map[i]]
-            if v < -1.0:
-                v = -1.0
-            elif v > 1.0:
-                v = 1.0
-            out[k, i] = (v + 1.0) * half
+            out[k, i] = _command(a[k, action_map[i]], half)
     return True
 
 
@@ -347,12 +353,7 @@ def map_action_into(a, action_map, n_max, cmd, u):
             return False
     half = 0.5 * n_max
     for i in range(action_map.shape[0]):
-        v = a[action_map[i]]
-        if v < -1.0:
-            v = -1.0
-        elif v > 1.0:
-            v = 1.0
-        c = (v + 1.0) * half
+        c = _command(a[action_map[i]], half)
         cmd[0, i] = c
         u[U_NORMAL_CMD0 + i] = c
     u[U_ACCEL] = 0.0

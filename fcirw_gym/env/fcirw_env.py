@@ -83,7 +83,6 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         self._n_max = float(self._r.actuator.max_normal_force)
         self._run_period: Any = None  # bound at reset (Simulation.period_stepper)
         self._post_step: Any = None  # bound at reset (Batch.bind_step)
-        self._scenario_name = ""
         self.sim: Simulation | None = None
         self.car: E.Car | None = None
         self._renderer: Any = None
@@ -118,7 +117,7 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def max_normal_force(self) -> float:
-        return float(self._r.actuator.max_normal_force)
+        return self._n_max
 
     def command_to_action(self, normal_force: float | np.ndarray) -> np.ndarray:
         """The action that commands normal_force [N] (scalar or per action element)."""
@@ -144,7 +143,6 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
         self._trk = (trk.values[None], np.array([trk.values.shape[0]]), np.array([trk.s0]),
                      np.array([trk.ds]))  # fmt: skip
         self._bind_step()
-        self._scenario_name = car.scenario.name
         clean = self._batch.clean_obs(
             self._idx, X, self.sim.ws_out[None], self.sim.body_out[None], self._trk
         )
@@ -187,7 +185,7 @@ class FCIRWEnv(gym.Env[np.ndarray, np.ndarray]):
             failure = failure_message(status, x, sim.t, sim.vehicle.y_limit)
         elif msgs:
             failure = msgs[0]
-        reward, terminated, truncated, info = E.step_row(F, FL, self._scenario_name, failure)
+        reward, terminated, truncated, info = E.step_row(F, FL, self.car.scenario.name, failure)
         self._last_info = info
         if self.render_mode == "human":
             self.render()

@@ -198,13 +198,17 @@ class Simulation:
         self.u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = normal_force_cmd
         self.u[M.U_ACCEL] = accel
 
+    def _kernel_args(self, n_steps: int) -> tuple[Any, ...]:
+        """advance_ws's arguments for n_steps steps from the arrays held now."""
+        tab = self._tab
+        return (self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
+                self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit,
+                self._ws)  # fmt: skip
+
     def advance(self, n_steps: int) -> tuple[int, int]:
         """Advance by n_steps integration steps; returns (status, steps_done). With the
         exponential integrator the outputs at the final state are then fresh as well."""
-        tab = self._tab
-        args = (self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-                self.track.s0, self.track.ds, self.dt, n_steps, self._y_limit,
-                self._ws)  # fmt: skip
+        args = self._kernel_args(n_steps)
         if self._exponential:
             status, done = M.advance_etdrk4(*args, self.wheel_out, self.ws_out, self.body_out)
         else:
@@ -232,10 +236,7 @@ class Simulation:
         new one after assigning any of those attributes."""
         if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 0):
             raise ValueError(f"n_steps = {n_steps!r} is not allowed: must be an integer >= 0")
-        tab = self._tab
-        args = (self.x, self.u, self.params, tab.values, tab.y_min, tab.dy, self._trk,
-                self.track.s0, self.track.ds, self.dt, int(n_steps), self._y_limit,
-                self._ws)  # fmt: skip
+        args = self._kernel_args(int(n_steps))
         dt = self.dt
         if self._exponential:
             kernel = M.advance_etdrk4
