@@ -81,7 +81,7 @@ def _stepping_kernels() -> None:
         kernel.compile(tuple(numba.typeof(a) for a in args))  # type: ignore[attr-defined]
 
     v, m2, m3 = z(8), z(4, 4), z(4, 4, 4)
-    idx, ints, flags = z(4, 4, dtype=np.int64), z(4, dtype=np.int64), z(4, dtype=np.bool_)
+    ints, flags = z(4, dtype=np.int64), z(4, dtype=np.bool_)
     h, n = 1e-3, np.int64(1)
     # rhs's callees
     build(M._track_rows, m2, h, h, v, m2)
@@ -91,14 +91,10 @@ def _stepping_kernels() -> None:
     build(C.creep_wheels_polach, m2, n, h, h)
     build(C.creep_force_other, n, *([h] * 12), n, n)
     build(M._friction_pair, *([h] * 11))
-    # advance_etdrk4's callees after rhs
+    # advance_etdrk4's callees after rhs (the stage arithmetic, _modal, _etd_half, ..., is inlined
+    # into it and has nothing of its own to compile)
     build(M._linear_part, v, v, v, v, m3, m3, m3, m3, m2, m2, m2, ints, m2, m2, v, v, m2,
           flags, v, flags)  # fmt: skip
-    build(M._modal, v, idx, m3, v)
-    build(M._etd_half, v, v, v, v, v, v, v, h)
-    build(M._unmodal, v, v, idx, m3, flags)
-    build(M._etd_third, v, v, v, v, v, v, v, v, v, h)
-    build(M._etd_final, v, v, v, v, v, v, v, v, v, v, v, v, v, h)
     build(M._after_step, v, v, h)
     build(M._save_point, v, v, v, v, h, h, h, h, n, n)
 

@@ -53,7 +53,7 @@ def test_parts_split_the_work_and_leave_nothing_to_compile(tmp_path: Path) -> No
     # The env part took the integrator's callees and the environments' kernels...
     taken = (
         "core.model._linear_part",
-        "core.model._etd_final",
+        "core.model._save_point",
         "core.model._friction_pair",
         "contact.creep.creep_wheels_polach",
         "env._kernels.post_step",

@@ -858,27 +858,40 @@ def _sym_eig(S, nb, Q, lam):
         lam[p] = S[p, p]
 
 
-@njit(cache=True, _nrt=False)
-def _modal(v, idx, T, out):
-    """out[4 i + p] = (T[i] v[idx[i]])[p]: each wheelset's block slots in modal coordinates."""
+@njit(cache=True, _nrt=False, inline="always")
+def _modal(v, T, out):
+    """out[4 i + p] = (T[i] v_i)[p]: each wheelset's block slots v_i = (yaw rate, left, right,
+    shaft spin) in modal coordinates. The slots are addressed directly (no index array), so
+    the loads need no lookup and the loop unrolls into straight arithmetic."""
     for i in range(4):
+        v0 = v[VEL + WS0 + 2 * i + 1]
+        v1 = v[SPIN0 + 3 * i]
+        v2 = v[SPIN0 + 3 * i + 1]
+        v3 = v[SPIN0 + 3 * i + 2]
         for p in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += T[i, p, k] * v[idx[i, k]]
-            out[4 * i + p] = acc
+            out[4 * i + p] = T[i, p, 0] * v0 + T[i, p, 1] * v1 + T[i, p, 2] * v2 + T[i, p, 3] * v3
 
 
-@njit(cache=True, _nrt=False)
-def _unmodal(zB, out, idx, Ti, rigid):
-    """out[idx[i]] = Ti[i] zB[4 i : 4 i + 4]; a rigid wheelset's right spin slot is then set
-    equal to its left one (the core stores that one spin twice)."""
+@njit(cache=True, _nrt=False, inline="always")
+def _unmodal(zB, out, Ti, rigid):
+    """Wheelset i's block slots in out = Ti[i] zB[4 i : 4 i + 4] (the slots of _modal); a rigid
+    wheelset's right spin slot is then set equal to its left one (the core stores that one
+    spin twice)."""
     for i in range(4):
-        for k in range(4):
-            acc = 0.0
-            for p in range(4):
-                acc += Ti[i, k, p] * zB[4 * i + p]
-            out[idx[i, k]] = acc
+        z0 = zB[4 * i]
+        z1 = zB[4 * i + 1]
+        z2 = zB[4 * i + 2]
+        z3 = zB[4 * i + 3]
+        out[VEL + WS0 + 2 * i + 1] = (
+            Ti[i, 0, 0] * z0 + Ti[i, 0, 1] * z1 + Ti[i, 0, 2] * z2 + Ti[i, 0, 3] * z3
+        )
+        for k in range(3):
+            out[SPIN0 + 3 * i + k] = (
+                Ti[i, 1 + k, 0] * z0
+                + Ti[i, 1 + k, 1] * z1
+                + Ti[i, 1 + k, 2] * z2
+                + Ti[i, 1 + k, 3] * z3
+            )
         if rigid[i]:
             out[SPIN0 + 3 * i + 1] = out[SPIN0 + 3 * i]
 
@@ -962,7 +975,7 @@ for _name, _shape in WS_FLOAT_PARTS:
     _off += int(np.prod(_shape))
 WS_SHAPES = (
     (_off,),  # float64: WS_FLOAT_PARTS
-    (16 + N_MODES,),  # int64: each wheelset's block slots (4 x 4), clusters per mode
+    (N_MODES,),  # int64: clusters per mode
     (3, 4),  # bool: fresh, fresh_lat, rigid per wheelset
 )
 WS_DTYPES = (np.float64, np.int64, np.bool_)
@@ -1203,7 +1216,7 @@ def _after_step(x, x_prev, y_limit):
     return 0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _etd_half(out, z, k, zs, c, E2, PH, h):
     """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
     k - c zs is the explicit part N = f - c z at the stage's state."""
@@ -1211,7 +1224,7 @@ def _etd_half(out, z, k, zs, c, E2, PH, h):
         out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
     for j in range(out.shape[0]):
@@ -1220,7 +1233,7 @@ def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
         out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
     """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
     for j in range(z.shape[0]):
@@ -1329,8 +1342,8 @@ def advance_etdrk4(
     nout = n_steps < 0
 
     # ---- ETDRK4: diagonal linear part on some slots, 4 x 4 blocks in modal coordinates --------
-    # Wheelset i's block slots idx[i] = (yaw rate, left, right, shaft spin) are stepped in their
-    # modal coordinates zb = T[i] x[idx[i]] (small arrays, suffix B); the lateral velocities and
+    # Wheelset i's block slots (yaw rate, left, right, shaft spin; _modal) are stepped in their
+    # modal coordinates zb = T[i] x_i (small arrays, suffix B); the lateral velocities and
     # the bogie yaw rates have a diagonal linear part c in place; every other slot has c = 0,
     # where the formulas reduce to RK4's.
     # The workspace's views (WS_FLOAT_PARTS; compile-time offsets and shapes).
@@ -1368,13 +1381,9 @@ def advance_etdrk4(
     lam = sc[_O_LAM : _O_LAM + 3]
     msq = sc[_O_MSQ : _O_MSQ + 3]
     W = sc[_O_W : _O_W + 32].reshape((4, 8))
-    idx = isc[:16].reshape((4, 4))
-    n_cl = isc[16 : 16 + N_MODES]
+    n_cl = isc[:N_MODES]
     fresh, fresh_lat, rigid = flags[0], flags[1], flags[2]
     for i in range(4):
-        idx[i, 0] = VEL + WS0 + 2 * i + 1
-        for k in range(3):
-            idx[i, 1 + k] = SPIN0 + 3 * i + k
         rigid[i] = int(P[P_KIND0 + i]) == KIND_RIGID
     if n_steps > 0 and (hdr[0] != 1.0 or hdr[1] != h):
         # New workspace (or a new step): clusters, defaults, the constant bogie part; every
@@ -1426,28 +1435,28 @@ def advance_etdrk4(
                 for p in range(4):
                     q = 4 * i + p  # cb[q] = 0 (an unused coordinate) gives RK4's weights
                     EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = _etd_weights(h * cb[q])
-        _modal(x, idx, T, zB)
-        _modal(k1, idx, T, k1B)
+        _modal(x, T, zB)
+        _modal(k1, T, k1B)
         # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
         # overwritten by _unmodal) and on the blocks' modal coordinates alike.
         _etd_half(xa, x, k1, x, c, E2, PH, h)
         _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
-        _unmodal(zaB, xa, idx, Ti, rigid)
+        _unmodal(zaB, xa, Ti, rigid)
         rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen)
-        _modal(k2, idx, T, k2B)
+        _modal(k2, T, k2B)
         _etd_half(xb, x, k2, xa, c, E2, PH, h)
         _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
-        _unmodal(zbB, xb, idx, Ti, rigid)
+        _unmodal(zbB, xb, Ti, rigid)
         rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen)
-        _modal(k3, idx, T, k3B)
+        _modal(k3, T, k3B)
         _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
         _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
-        _unmodal(zcB, xc, idx, Ti, rigid)
+        _unmodal(zcB, xc, Ti, rigid)
         rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen)
-        _modal(k4, idx, T, k4B)
+        _modal(k4, T, k4B)
         _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
         _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
-        _unmodal(zB, x, idx, Ti, rigid)
+        _unmodal(zB, x, Ti, rigid)
         st = _after_step(x, x_prev, y_limit)
         if st != 0:
             status = st
