@@ -96,35 +96,43 @@ def _polach_point(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c
     compute divisions by zero whose results they do not take."""
     mun = mu * normal_load
     loaded = normal_load > 0.0 and a > 0.0 and b > 0.0 and mun > 0.0
+    # Eight divisions per contact, each reciprocal shared where a quotient repeats: the
+    # vectorised loop over the wheels is bound by the divider (docs/performance.md).
+    inv_ks_mun = 1.0 / (ks * mun)
     # Spin enlarges the lateral creep used for saturation only when it adds to it (Polach 1999).
     alt = xi_y + spin * a
     syc = alt if abs(alt) > abs(xi_y) else xi_y
     sc = math.sqrt(xi_x * xi_x + syc * syc)
+    inv_sc = 1.0 / sc
     s = math.sqrt(xi_x * xi_x + xi_y * xi_y)
-    gx = c11 * xi_x / s
-    gy = c22 * xi_y / s
-    cj = math.sqrt(gx * gx + gy * gy) if s > 0.0 else 0.0
+    gx = c11 * xi_x
+    gy = c22 * xi_y
+    cj = math.sqrt(gx * gx + gy * gy) / s if s > 0.0 else 0.0
     # Gradient of tangential stress in the adhesion area, eps = (2/3) C pi a^2 b s / (mu N),
     # C = (3/8) G/a * cj  =>  eps = pi G a b cj sc / (4 mu N).
-    ep = math.pi * shear_modulus * a * b * cj * sc / (4.0 * mun)
+    ep = (0.25 * math.pi) * shear_modulus * a * b * cj * sc * ks * inv_ks_mun
     ka = POLACH_KA * ep
     f = (2.0 * mun / math.pi) * (ka / (1.0 + ka * ka) + atan_nonneg(POLACH_KS * ep))
     # Spin part of the lateral force; ks = polach_spin_factor(a / b).
-    epm = 8.0 * b * math.sqrt(a * b) * shear_modulus * c23 * abs(syc) / (3.0 * ks * mun)
+    c = math.sqrt(a * b)
+    epm = (8.0 / 3.0) * b * c * shear_modulus * c23 * abs(syc) * inv_ks_mun
     de = (epm * epm - 1.0) / (epm * epm + 1.0)
     t = 1.0 - de * de  # in [0, 1]: t ** 1.5 as t * sqrt(t), a tenth of pow's cost
     km = epm * (-(de * de * de) / 3.0 + de * de / 2.0 - 1.0 / 6.0) + t * math.sqrt(t) / 3.0
     fys = 9.0 / 16.0 * a * mun * ks * km  # times spin / sc below
-    tx = -f * xi_x / sc
-    ty = -(f * xi_y + fys * spin) / sc
+    tx = -f * xi_x * inv_sc
+    ty = -(f * xi_y + fys * spin) * inv_sc
     # Spin moment: linear, scaled like the creep force (Polach defines none); for pure spin by
-    # the spin force's saturation (fys / sc |spin| against the linear).
-    c = math.sqrt(a * b)
+    # the spin force's saturation (fys / sc |spin| against the linear): one quotient, as only
+    # one of the two scales is taken.
     mz_lin = -shear_modulus * c * c * c * (-c23 * xi_y + c * c33 * spin)
     f_lin = shear_modulus * a * b * cj * sc
     fy_lin = shear_modulus * c * c * c * c23 * abs(spin)
-    spin_scale = min(fys * abs(spin) / sc / fy_lin, 1.0) if fy_lin > 0.0 else 0.0
-    scale = min(f / f_lin, 1.0) if f_lin > 0.0 else spin_scale
+    translational = f_lin > 0.0
+    ratio = (f if translational else fys * abs(spin) * inv_sc) / (
+        f_lin if translational else fy_lin
+    )
+    scale = min(ratio, 1.0) if (translational or fy_lin > 0.0) else 0.0
     ok = loaded and sc > 0.0
     return (tx if ok else 0.0), (ty if ok else 0.0), (scale * mz_lin if ok else 0.0)
 
@@ -162,7 +170,9 @@ def atan_nonneg(x):
     it vectorises; error_model numpy: -1/x at x = 0 is computed and not selected."""
     big = x > _TAN_3PI_8
     mid = x > 0.66
-    xr = -1.0 / x if big else ((x - 1.0) / (x + 1.0) if mid else x)
+    # One division for the three reductions (-1/x, (x-1)/(x+1), x/1): the selects would
+    # otherwise compute both quotients, and the divider is this loop's bottleneck.
+    xr = (-1.0 if big else (x - 1.0 if mid else x)) / (x if big else (x + 1.0 if mid else 1.0))
     y0 = 0.5 * math.pi if big else (0.25 * math.pi if mid else 0.0)
     more = _ATAN_MOREBITS if big else (0.5 * _ATAN_MOREBITS if mid else 0.0)
     p0, p1, p2, p3, p4 = _ATAN_P
