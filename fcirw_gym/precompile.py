@@ -90,7 +90,7 @@ def _stepping_kernels() -> None:
     build(C.hertz_semi_axes_wheels, m2, n)
     build(C.creep_wheels_polach, m2, n, h, h)
     build(C.creep_force_other, n, *([h] * 12), n, n)
-    build(M._friction_pair, *([h] * 11))
+    build(M._friction_pair, *([h] * 12))
     # advance_etdrk4's callees after rhs (the stage arithmetic, _modal, _etd_half, ..., is inlined
     # into it and has nothing of its own to compile)
     build(M._linear_part, v, v, v, v, m3, m3, m3, m3, m2, m2, m2, ints, m2, m2, v, v, m2,

@@ -17,6 +17,7 @@ from fcirw_gym.contact import (
     DELTA_R,
     KS_L,
     N_COLUMNS,
+    N_INTERPOLATED,
     R_L,
     R_R,
     ROLL,
@@ -35,7 +36,8 @@ from fcirw_gym.contact import (
 )
 
 # Column pairs that swap under the mirror y -> -y (YC also changes sign, ROLL changes sign).
-PAIRS = [(0, 1), (2, 3), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20)]
+PAIRS = [(0, 1), (2, 3), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20),
+         (21, 22), (23, 24)]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -254,3 +256,42 @@ def test_shipped_default_table_equals_a_fresh_build(tmp_path, monkeypatch):
     assert fresh.key == shipped.key
     np.testing.assert_array_equal(fresh.values, shipped.values)
     np.testing.assert_array_equal(fresh.raw, shipped.raw)
+
+
+def test_contact_angle_sine_and_cosine_match_the_library(s1002):
+    """The table's sin/cos columns are those of its angles at the grid points; between them
+    the vehicle code's row (angle addition with Taylor series, core.model._contact_row) and
+    ContactTable.at give the sine and cosine of the interpolated angle within 2 ulp of libm:
+    on the smoothed S1002 table, past both ends, and on the raw table, whose flange jump
+    (0.66 rad in one cell) takes the library path."""
+    from fcirw_gym.contact.table import COS_DELTA_L, SIN_DELTA_L
+    from fcirw_gym.core.model import _contact_row
+
+    for tab in (s1002.values, s1002.raw, conical_table().values):
+        for side in range(2):
+            np.testing.assert_array_equal(
+                tab[:, SIN_DELTA_L + side], np.sin(tab[:, DELTA_L + side])
+            )
+            np.testing.assert_array_equal(
+                tab[:, COS_DELTA_L + side], np.cos(tab[:, DELTA_L + side])
+            )
+    row = np.empty(N_COLUMNS)
+    rng = np.random.default_rng(5)
+    ys = np.concatenate([rng.uniform(s1002.y_min - 2e-3, s1002.y_max + 2e-3, 20000),
+                         s1002.y_grid()[::7], [5.1e-3, -5.1e-3, 6.2e-3, -6.2e-3]])  # fmt: skip
+    for tab in (s1002.values, s1002.raw):
+        worst = 0.0
+        for y in ys:
+            _contact_row(tab, s1002.y_min, s1002.dy, float(y), row)
+            for side in range(2):
+                d = row[DELTA_L + side]
+                worst = max(worst, abs(row[SIN_DELTA_L + side] - math.sin(d)),
+                            abs(row[COS_DELTA_L + side] - math.cos(d)))  # fmt: skip
+        assert worst <= 4.5e-16, worst
+    # The angle-addition path is the one taken on the dynamics table: each cell turns by less.
+    assert np.abs(np.diff(s1002.values[:, DELTA_L])).max() < 0.125
+    at = s1002.at(5.4321e-3)
+    assert at["sin_delta_l"] == math.sin(at["delta_l"]) and at["cos_delta_r"] == math.cos(
+        at["delta_r"]
+    )
+    assert N_INTERPOLATED == SIN_DELTA_L

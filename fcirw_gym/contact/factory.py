@@ -16,6 +16,7 @@ from .table import (
     DELTA_L,
     DELTA_R,
     N_COLUMNS,
+    N_INTERPOLATED,
     R_L,
     R_R,
     ROLL,
@@ -23,6 +24,7 @@ from .table import (
     YC_R,
     ContactTable,
     conical_table,
+    fill_angle_columns,
     fill_elastic_columns,
     hash_inputs,
     shape_columns,
@@ -227,12 +229,14 @@ def _table_from_arrays(name, key, d, st, young_modulus, poisson) -> ContactTable
     # The elastic columns are recomputed here, so a stored table may have fewer of them (one
     # written before the spin-factor columns were added): the geometry is all it must hold.
     stored = np.asarray(d["raw"], dtype=np.float64)
-    raw[:, : min(N_COLUMNS, stored.shape[1])] = stored[:, :N_COLUMNS]
+    raw[:, : min(N_INTERPOLATED, stored.shape[1])] = stored[:, :N_INTERPOLATED]
     curv = np.array(d["curv"], dtype=np.float64)
     fill_elastic_columns(raw, curv, young_modulus, poisson)
+    fill_angle_columns(raw)
     dy = float(st["dy"])
     tw = float(st["tw"])
     vals = smooth_columns(raw, dy, tw)
+    fill_angle_columns(vals)  # of the smoothed angles
     # The shape's columns from the smoothed a/b (consistent with the smoothed semi-axes).
     ck = np.empty(4)
     for i in range(vals.shape[0]):

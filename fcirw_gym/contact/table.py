@@ -32,7 +32,12 @@ A_COEF_L, A_COEF_R = 7, 8  # Hertz longitudinal semi-axis per cube root of load,
 B_COEF_L, B_COEF_R = 9, 10  # Hertz lateral semi-axis per cube root of load, m N^-1/3
 C11_L, C11_R, C22_L, C22_R, C23_L, C23_R, C33_L, C33_R = 11, 12, 13, 14, 15, 16, 17, 18
 KS_L, KS_R = 19, 20  # Polach's spin factor 1 + 6.3 (1 - exp(-a/b)) of the ellipse's shape, -
-N_COLUMNS = 21
+N_INTERPOLATED = 21  # the columns above are interpolated linearly between grid points
+# sin and cos of the contact angle at the grid points, -: between them they are not interpolated
+# but follow from the interpolated angle (table_row), so that the vehicle code evaluates the
+# sine and cosine of the angle it uses by angle addition instead of library calls.
+SIN_DELTA_L, SIN_DELTA_R, COS_DELTA_L, COS_DELTA_R = 21, 22, 23, 24
+N_COLUMNS = 25
 
 COLUMN_NAMES = (
     "r_l",
@@ -56,6 +61,10 @@ COLUMN_NAMES = (
     "c33_r",
     "ks_l",
     "ks_r",
+    "sin_delta_l",
+    "sin_delta_r",
+    "cos_delta_l",
+    "cos_delta_r",
 )
 
 
@@ -109,7 +118,8 @@ class ContactTable:
 
 @njit(cache=True)
 def table_row(values, y_min, dy, y, out):
-    """Write the row of values at y (linear interpolation, y clamped to the ends) into out."""
+    """Write the row of values at y (linear interpolation, y clamped to the ends) into out;
+    the angle's sine and cosine are those of the interpolated angle."""
     n = values.shape[0]
     s = (y - y_min) / dy
     if not s > 0.0:  # also catches NaN: clamp to the first row
@@ -121,9 +131,19 @@ def table_row(values, y_min, dy, y, out):
     else:
         i = int(s)
         t = s - i
-    for k in range(values.shape[1]):
+    for k in range(N_INTERPOLATED):
         v0 = values[i, k]
         out[k] = v0 + t * (values[i + 1, k] - v0)
+    for side in range(2):
+        out[SIN_DELTA_L + side] = math.sin(out[DELTA_L + side])
+        out[COS_DELTA_L + side] = math.cos(out[DELTA_L + side])
+
+
+def fill_angle_columns(tab: np.ndarray) -> None:
+    """The contact angles' sine and cosine columns of tab from its angle columns, in place."""
+    for side in range(2):
+        tab[:, SIN_DELTA_L + side] = np.sin(tab[:, DELTA_L + side])
+        tab[:, COS_DELTA_L + side] = np.cos(tab[:, DELTA_L + side])
 
 
 def hash_inputs(*parts) -> str:
@@ -226,6 +246,7 @@ def conical_table(
     curv[:, 1] = 1.0 / rail_head_radius
     curv[:, 3] = 1.0 / rail_head_radius
     fill_elastic_columns(tab, curv, young_modulus, poisson)
+    fill_angle_columns(tab)
     g = young_modulus / (2.0 * (1.0 + poisson))
     settings = dict(
         kind="conical",
@@ -281,10 +302,16 @@ __all__ = [
     "C33_R",
     "KS_L",
     "KS_R",
+    "N_INTERPOLATED",
+    "SIN_DELTA_L",
+    "SIN_DELTA_R",
+    "COS_DELTA_L",
+    "COS_DELTA_R",
     "N_COLUMNS",
     "COLUMN_NAMES",
     "ContactTable",
     "table_row",
+    "fill_angle_columns",
     "conical_table",
     "SHEAR_MODULUS_STEEL",
 ]

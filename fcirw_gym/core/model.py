@@ -44,12 +44,16 @@ from fcirw_gym.contact.table import (
     C22_L,
     C23_L,
     C33_L,
+    COS_DELTA_L,
+    COS_DELTA_R,
     DELTA_L,
-    DELTA_R,
     KS_L,
     N_COLUMNS,
+    N_INTERPOLATED,
     R_L,
     ROLL,
+    SIN_DELTA_L,
+    SIN_DELTA_R,
     YC_L,
 )
 from fcirw_gym.core.layout import (
@@ -228,9 +232,21 @@ def _track_rows(trk, ts0, tds, s_at, rows):
             rows[k, c] = trk[i, c] * (1.0 - w) + trk[i + 1, c] * w
 
 
+# Taylor coefficients of sin(d) / d - 1 and cos(d) - 1 in z = d^2, through d^11 and d^12:
+# below |d| = _SMALL_ANGLE the first omitted term is under 1e-20 of the value.
+_SIN_Z = (-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0, -1.0 / 39916800.0)
+_COS_Z = (-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 / 479001600.0)
+_SMALL_ANGLE = 0.125  # rad; the S1002 dynamics table turns by at most 0.078 rad per cell
+
+
 @njit(cache=True, _nrt=False)
 def _contact_row(ctab, cy0, cdy, y, row):
-    """Interpolate the contact table at y into row; returns d(ROLL)/dy of the cell."""
+    """Interpolate the contact table at y into row; returns d(ROLL)/dy of the cell.
+
+    The columns up to N_INTERPOLATED linearly; the contact angles' sine and cosine as those of
+    the interpolated angle, by angle addition to the cell's first grid point (whose sine and
+    cosine the table holds) with Taylor series of the small remainder: within a few 1e-16 of
+    the library's sin and cos, and no library call (docs/performance.md)."""
     n = ctab.shape[0]
     f = (y - cy0) / cdy
     if f <= 0.0:
@@ -243,8 +259,24 @@ def _contact_row(ctab, cy0, cdy, y, row):
         return 0.0
     i = int(f)
     w = f - i
-    for c in range(N_COLUMNS):
+    for c in range(N_INTERPOLATED):
         row[c] = ctab[i, c] * (1.0 - w) + ctab[i + 1, c] * w
+    for side in range(2):
+        delta = row[DELTA_L + side]
+        d = delta - ctab[i, DELTA_L + side]
+        if abs(d) < _SMALL_ANGLE:
+            z = d * d
+            a0, a1, a2, a3, a4 = _SIN_Z
+            b0, b1, b2, b3, b4, b5 = _COS_Z
+            sin_d = d + d * z * (a0 + z * (a1 + z * (a2 + z * (a3 + z * a4))))
+            cos_d = 1.0 + z * (b0 + z * (b1 + z * (b2 + z * (b3 + z * (b4 + z * b5)))))
+            s0 = ctab[i, SIN_DELTA_L + side]
+            c0 = ctab[i, COS_DELTA_L + side]
+            row[SIN_DELTA_L + side] = s0 * cos_d + c0 * sin_d
+            row[COS_DELTA_L + side] = c0 * cos_d - s0 * sin_d
+        else:  # a table with a jump of the angle within a cell (no smoothing)
+            row[SIN_DELTA_L + side] = math.sin(delta)
+            row[COS_DELTA_L + side] = math.cos(delta)
     return (ctab[i + 1, ROLL] - ctab[i, ROLL]) / cdy
 
 
@@ -300,48 +332,58 @@ def _add_pair_forces(F, gen, iA, iB):
 
 
 @njit(cache=True, _nrt=False)
-def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, i_wheel, i_aux, r_d, r_fw, band, tau_s):
+def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, band, rd_iw, inv_tau_s, beta, ab, inv_ab,
+                   inv_det):  # fmt: skip
     """Karnopp stick-slip friction of the two friction wheels against the two discs.
 
     tau_l, tau_r: wheel-rail torques on the wheels [N m]; slip_*: disc rim speed minus friction
-    wheel rim speed [m/s]; cap: Coulomb limit mu_f * N [N]. Returns the tangential friction
+    wheel rim speed [m/s]; cap: Coulomb limit mu_f * N [N]; band: the stick band [m/s]; rd_iw
+    to inv_det: the pair's constants (_friction_constants). Returns the tangential friction
     forces on the discs (opposing positive slip) [N]. Inside the stick band the force is what
     keeps the slip from changing (relaxing numerical drift with time constant tau_s), capped by
     cap: Coulomb friction with stick, without a stiff regularisation.
     """
     if cap <= 0.0:
         return 0.0, 0.0
-    alpha = r_d * r_d / i_wheel
-    beta = r_fw * r_fw / i_aux
-    g_l = r_d * tau_l / i_wheel + slip_l / tau_s
-    g_r = r_d * tau_r / i_wheel + slip_r / tau_s
+    g_l = rd_iw * tau_l + slip_l * inv_tau_s
+    g_r = rd_iw * tau_r + slip_r * inv_tau_s
     in_l = abs(slip_l) < band
     in_r = abs(slip_r) < band
     f_l = cap * math.copysign(1.0, slip_l)
     f_r = cap * math.copysign(1.0, slip_r)
-    ab = alpha + beta
     if in_l and in_r:
-        det = ab * ab - beta * beta
-        fl = (ab * g_l - beta * g_r) / det
-        fr = (ab * g_r - beta * g_l) / det
+        fl = (ab * g_l - beta * g_r) * inv_det
+        fr = (ab * g_r - beta * g_l) * inv_det
         if abs(fl) <= cap and abs(fr) <= cap:
             return fl, fr
         if abs(fl) - cap >= abs(fr) - cap:
             f_l = cap * math.copysign(1.0, fl)
-            fr = (g_r - beta * f_l) / ab
+            fr = (g_r - beta * f_l) * inv_ab
             f_r = min(cap, max(-cap, fr))
         else:
             f_r = cap * math.copysign(1.0, fr)
-            fl = (g_l - beta * f_r) / ab
+            fl = (g_l - beta * f_r) * inv_ab
             f_l = min(cap, max(-cap, fl))
         return f_l, f_r
     if in_l:
-        fl = (g_l - beta * f_r) / ab
+        fl = (g_l - beta * f_r) * inv_ab
         f_l = min(cap, max(-cap, fl))
     elif in_r:
-        fr = (g_r - beta * f_l) / ab
+        fr = (g_r - beta * f_l) * inv_ab
         f_r = min(cap, max(-cap, fr))
     return f_l, f_r
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _friction_constants(P):
+    """The friction pair's constants: r_disc / I_wheel [1/(kg m)], 1 / tau_s [1/s],
+    beta = r_fw^2 / I_aux, alpha + beta (alpha = r_disc^2 / I_wheel) [1/kg], 1 / (alpha + beta)
+    and 1 / ((alpha + beta)^2 - beta^2). Once per rhs call: the divisions stay off the wheels."""
+    alpha = P[P_R_DISC] * P[P_R_DISC] / P[P_I_WHEEL]
+    beta = P[P_R_FW] * P[P_R_FW] / P[P_I_AUX]
+    ab = alpha + beta
+    return (P[P_R_DISC] / P[P_I_WHEEL], 1.0 / P[P_STICK_TAU], beta, ab, 1.0 / ab,
+            1.0 / (ab * ab - beta * beta))  # fmt: skip
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -448,6 +490,13 @@ def rhs(
     ny = int(P[P_FS_NY])
     q_static = P[P_Q_STATIC]
     wear_total = 0.0
+    # Reciprocals of the masses and inertias once per call: a multiplication per use instead
+    # of a division (the divider is the scarce unit of this code).
+    inv_m_ws = 1.0 / m_ws
+    inv_i_ws_z = 1.0 / P[P_I_WS_Z]
+    inv_i_wheel = 1.0 / P[P_I_WHEEL]
+    inv_i_aux = 1.0 / P[P_I_AUX]
+    fp_rd_iw, fp_inv_tau_s, fp_beta, fp_ab, fp_inv_ab, fp_inv_det = _friction_constants(P)
     fric_total = 0.0
     # The wheels' contact in three passes: the creep law's inputs of all eight wheels, the law
     # (for Polach one vectorised loop over the wheels), then the forces and the equations.
@@ -470,12 +519,10 @@ def rhs(
         y_rel = y_w - T[w, ALIGN]
         vy_rel = vy_w - V * T[w, ALIGN_RATE]
         droll_dy = _contact_row(ctab, cy0, cdy, y_rel, crow)
-        # The contact angles' cos and sin first: their library calls then overlap with the
-        # suspension's arithmetic below instead of delaying the creepages that wait for them.
-        cos_l = math.cos(crow[DELTA_L])
-        sin_l = math.sin(crow[DELTA_L])
-        cos_r = math.cos(crow[DELTA_R])
-        sin_r = math.sin(crow[DELTA_R])
+        cos_l = crow[COS_DELTA_L]
+        sin_l = crow[SIN_DELTA_L]
+        cos_r = crow[COS_DELTA_R]
+        sin_r = crow[SIN_DELTA_R]
         roll_w = crow[ROLL] + T[w, CROSS_LEVEL]
         vroll_w = droll_dy * vy_rel + V * T[w, CROSS_LEVEL_RATE]
 
@@ -656,11 +703,11 @@ def rhs(
                 wheel_out[row, W_CONTACT_ANGLE] = delta
                 wheel_out[row, W_ROLLING_RADIUS] = r
 
-        acc_y = (fy_ws + fy_contact) / m_ws - a_u_w
+        acc_y = (fy_ws + fy_contact) * inv_m_ws - a_u_w
         dx[iy] = vy_w
         dx[ip] = vp_w
         dx[VEL + iy] = acc_y
-        dx[VEL + ip] = (mz_ws + mz_contact) / P[P_I_WS_Z] - (
+        dx[VEL + ip] = (mz_ws + mz_contact) * inv_i_ws_z - (
             V * V * T[w, CURVATURE_RATE] + accel * kappa
         )
 
@@ -675,20 +722,20 @@ def rhs(
             dx[isp] = dom
             dx[isp + 1] = dom
         elif kind == KIND_IRW:
-            dx[isp] = tau_l / P[P_I_WHEEL]
-            dx[isp + 1] = tau_r / P[P_I_WHEEL]
+            dx[isp] = tau_l * inv_i_wheel
+            dx[isp + 1] = tau_r * inv_i_wheel
         else:
             r_d = P[P_R_DISC]
             r_fw = P[P_R_FW]
             slip_l = r_d * om_l - r_fw * om_a
             slip_r = r_d * om_r - r_fw * om_a
             f_l, f_r = _friction_pair(
-                tau_l, tau_r, slip_l, slip_r, P[P_MU_F] * n_fp, P[P_I_WHEEL], P[P_I_AUX],
-                r_d, r_fw, P[P_STICK_BAND], P[P_STICK_TAU],
+                tau_l, tau_r, slip_l, slip_r, P[P_MU_F] * n_fp, P[P_STICK_BAND], fp_rd_iw,
+                fp_inv_tau_s, fp_beta, fp_ab, fp_inv_ab, fp_inv_det,
             )  # fmt: skip
-            dx[isp] = (tau_l - r_d * f_l) / P[P_I_WHEEL]
-            dx[isp + 1] = (tau_r - r_d * f_r) / P[P_I_WHEEL]
-            dx[isp + 2] = r_fw * (f_l + f_r) / P[P_I_AUX]
+            dx[isp] = (tau_l - r_d * f_l) * inv_i_wheel
+            dx[isp + 1] = (tau_r - r_d * f_r) * inv_i_wheel
+            dx[isp + 2] = r_fw * (f_l + f_r) * inv_i_aux
             cap = P[P_MU_F] * n_fp
             band = P[P_STICK_BAND]
             gen[lin + LIN_STICK_L] = 1.0 if abs(slip_l) < band and abs(f_l) < cap else 0.0
