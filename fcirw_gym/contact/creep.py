@@ -96,18 +96,21 @@ def _polach_point(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c
     compute divisions by zero whose results they do not take."""
     mun = mu * normal_load
     loaded = normal_load > 0.0 and a > 0.0 and b > 0.0 and mun > 0.0
-    # Eight divisions per contact, each reciprocal shared where a quotient repeats: the
-    # vectorised loop over the wheels is bound by the divider (docs/performance.md).
+    # Eight divisions and four square roots per contact, each reciprocal shared where a
+    # quotient repeats: the vectorised loop over the wheels is bound by the divider
+    # (docs/performance.md).
     inv_ks_mun = 1.0 / (ks * mun)
     # Spin enlarges the lateral creep used for saturation only when it adds to it (Polach 1999).
     alt = xi_y + spin * a
     syc = alt if abs(alt) > abs(xi_y) else xi_y
     sc = math.sqrt(xi_x * xi_x + syc * syc)
     inv_sc = 1.0 / sc
-    s = math.sqrt(xi_x * xi_x + xi_y * xi_y)
+    # Kalker's coefficient in the creepage's direction, |(C11 xi_x, C22 xi_y)| / |(xi_x, xi_y)|,
+    # under one square root.
+    s2 = xi_x * xi_x + xi_y * xi_y
     gx = c11 * xi_x
     gy = c22 * xi_y
-    cj = math.sqrt(gx * gx + gy * gy) / s if s > 0.0 else 0.0
+    cj = math.sqrt((gx * gx + gy * gy) / s2) if s2 > 0.0 else 0.0
     # Gradient of tangential stress in the adhesion area, eps = (2/3) C pi a^2 b s / (mu N),
     # C = (3/8) G/a * cj  =>  eps = pi G a b cj sc / (4 mu N).
     ep = (0.25 * math.pi) * shear_modulus * a * b * cj * sc * ks * inv_ks_mun
