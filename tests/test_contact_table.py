@@ -295,3 +295,25 @@ def test_contact_angle_sine_and_cosine_match_the_library(s1002):
         at["delta_r"]
     )
     assert N_INTERPOLATED == SIN_DELTA_L
+
+
+def test_a_table_of_another_layout_is_refused_when_built(s1002):
+    """The compiled code reads the table's columns without bounds checks: ContactTable refuses
+    arrays of another column count (a table from before the angle columns), mismatched raw and
+    values, and a bad grid, naming the field."""
+    import dataclasses
+
+    old = np.ascontiguousarray(s1002.values[:, :N_INTERPOLATED])
+    with pytest.raises(ValueError, match=r"ContactTable.values .*\(n >= 2, 25\)"):
+        dataclasses.replace(s1002, values=old, raw=old.copy())
+    with pytest.raises(ValueError, match="ContactTable.raw has shape"):
+        dataclasses.replace(s1002, raw=s1002.raw[:-1].copy())
+    with pytest.raises(ValueError, match="dy"):
+        dataclasses.replace(s1002, dy=0.0)
+    with pytest.raises(ValueError, match="ContactTable.values"):
+        dataclasses.replace(s1002, values=s1002.values.astype(np.float32))
+    unfilled = s1002.values.copy()
+    unfilled[:, N_INTERPOLATED:] = 0.0
+    with pytest.raises(ValueError, match="fill_angle_columns"):
+        dataclasses.replace(s1002, values=unfilled)
+    assert dataclasses.replace(s1002, name="copy").values is s1002.values

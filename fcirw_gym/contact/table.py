@@ -101,6 +101,47 @@ class ContactTable:
     curvatures: np.ndarray | None = field(default=None, repr=False, compare=False)
     transition_width: float = 0.0
 
+    def __post_init__(self) -> None:
+        # The compiled vehicle code reads the columns without bounds checks (the angle's sine
+        # and cosine are the last four): a table of another layout must not get that far.
+        for name in ("values", "raw"):
+            a = getattr(self, name)
+            if not (
+                isinstance(a, np.ndarray)
+                and a.dtype == np.float64
+                and a.ndim == 2
+                and a.shape[0] >= 2
+                and a.shape[1] == N_COLUMNS
+            ):
+                got = (a.dtype, a.shape) if isinstance(a, np.ndarray) else type(a).__name__
+                raise ValueError(
+                    f"ContactTable.{name} = {got} is not allowed: a float64 array of shape "
+                    f"(n >= 2, {N_COLUMNS}) (contact.table's columns; fill_angle_columns "
+                    "fills the last four)"
+                )
+        if self.raw.shape != self.values.shape:
+            raise ValueError(
+                f"ContactTable.raw has shape {self.raw.shape}, values {self.values.shape}: "
+                "they must be equal (one grid)"
+            )
+        for name in ("values", "raw"):
+            a = getattr(self, name)
+            for side in range(2):
+                angle = a[:, DELTA_L + side]
+                if not (
+                    np.allclose(a[:, SIN_DELTA_L + side], np.sin(angle), rtol=0.0, atol=1e-12)
+                    and np.allclose(a[:, COS_DELTA_L + side], np.cos(angle), rtol=0.0, atol=1e-12)
+                ):
+                    raise ValueError(
+                        f"ContactTable.{name}: the sine and cosine columns are not those of the "
+                        "contact angles (fill_angle_columns computes them)"
+                    )
+        if not (math.isfinite(self.dy) and self.dy > 0.0 and math.isfinite(self.y_min)):
+            raise ValueError(
+                f"ContactTable: y_min = {self.y_min!r}, dy = {self.dy!r} m is not allowed: "
+                "finite, dy > 0"
+            )
+
     def y_grid(self) -> np.ndarray:
         """Grid of lateral displacements, m."""
         return self.y_min + self.dy * np.arange(self.values.shape[0])
