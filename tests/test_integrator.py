@@ -96,6 +96,7 @@ def test_linear_part_matches_the_stiffest_modes_of_the_linearised_car(kind):
         x, np.zeros(M.N_INPUTS), veh.params, tab.values, tab.y_min, tab.dy, trk.values, trk.s0,
         trk.ds, dx, np.empty((8, 13)), np.empty((4, 16)), np.empty((3, 5)), False,
         np.empty((7, L.N_TRACK_COLUMNS)), np.full(7, np.nan), np.empty(N_COLUMNS), gen,
+        gen[M.GEN_W0 :].reshape((M.N_W_ROWS, M.N_W_COLS)),
     )  # fmt: skip
     c = np.zeros(L.N_STATE)
     cb = np.zeros(16)

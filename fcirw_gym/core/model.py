@@ -212,6 +212,12 @@ MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not fo
 # Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
 # reference counting): otherwise every call does an atomic incref/decref per array argument,
 # ~10 % of a step in perf (docs/performance.md).
+@njit(cache=True, _nrt=False, inline="always")
+def wheel_scratch(gen):
+    """The wheels' part of rhs's scratch gen, as the (N_W_ROWS, N_W_COLS) array rhs takes."""
+    return gen[GEN_W0 : GEN_W0 + N_W_COLS * N_W_ROWS].reshape((N_W_ROWS, N_W_COLS))
+
+
 @njit(cache=True, _nrt=False)
 def _track_rows(trk, ts0, tds, s_at, rows):
     """Interpolate the track table at each position in s_at into rows (k, N_TRACK_COLUMNS)."""
@@ -399,14 +405,16 @@ def _actuator_rate(x, u, P, i):
 @njit(cache=True, _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
-    wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen,
+    wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen, wheels,
 ):  # fmt: skip
     """State derivative dx = f(x, u); optionally fills the output arrays.
 
     x: state (layout.N_STATE); u: inputs (N_INPUTS); P: parameters (N_PARAMS); ctab: contact
     table values (contact.table layout) on a uniform grid from cy0 step cdy [m]; trk: track
     table (layout track columns) from ts0 step tds [m]. Scratch arrays avoid allocation:
-    scratch_rows (7, N_TRACK_COLUMNS), scratch_s (7,), crow (N_COLUMNS,), gen (GEN_SIZE,);
+    scratch_rows (7, N_TRACK_COLUMNS), scratch_s (7,), crow (N_COLUMNS,), gen (GEN_SIZE,),
+    wheels = wheel_scratch(gen) (its wheels' part as (N_W_ROWS, N_W_COLS): carved once by the
+    caller, as a reshape costs a library call);
     scratch_rows is reused while x's position equals scratch_s[0], so a caller whose track,
     table grid or parameters may have changed since the last call sets scratch_s[0] = NaN.
     """
@@ -500,7 +508,7 @@ def rhs(
     fric_total = 0.0
     # The wheels' contact in three passes: the creep law's inputs of all eight wheels, the law
     # (for Polach one vectorised loop over the wheels), then the forces and the equations.
-    Wc = gen[GEN_W0 : GEN_W0 + N_W_COLS * N_W_ROWS].reshape((N_W_ROWS, N_W_COLS))
+    Wc = wheels
     for i in range(4):
         j = i // 2
         b = 1 + j
@@ -1310,25 +1318,26 @@ def advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
     in every kernel that calls it, so the environments' kernels do not carry (and compile) it."""
     n = x.shape[0]
     k1, k2, k3, k4, xa, xb, xc, x_prev, wo, so, bo, rows, ss, crow, gen = _step_scratch(n)
+    wc = wheel_scratch(gen)
     nout = n_steps < 0  # a runtime False: see advance_ws
     h = dt
     for step in range(n_steps):
         for k in range(n):
             x_prev[k] = x[k]
         rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow,
-            gen)  # fmt: skip
+            gen, wc)  # fmt: skip
         for k in range(n):
             xa[k] = x[k] + 0.5 * h * k1[k]
         rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
-            gen)  # fmt: skip
+            gen, wc)  # fmt: skip
         for k in range(n):
             xb[k] = x[k] + 0.5 * h * k2[k]
         rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
-            gen)  # fmt: skip
+            gen, wc)  # fmt: skip
         for k in range(n):
             xc[k] = x[k] + h * k3[k]
         rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
-            gen)  # fmt: skip
+            gen, wc)  # fmt: skip
         for k in range(n):
             x[k] = x[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
         st = _after_step(x, x_prev, y_limit)
@@ -1421,6 +1430,7 @@ def advance_etdrk4(
     ss = sc[_O_SS : _O_SS + 7]
     crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
     gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
+    wc = wheel_scratch(gen)
     tr = sc[_O_TR : _O_TR + 128].reshape((8, 16))
     zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B = tr[0], tr[1], tr[2], tr[3], tr[4], tr[5], tr[6], tr[7]
     S = sc[_O_S : _O_S + 9].reshape((3, 3))
@@ -1469,7 +1479,8 @@ def advance_etdrk4(
             for i in range(4):
                 k1[NORMAL0 + i] = _actuator_rate(x, u, P, i)
         else:
-            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen)
+            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen,
+                wc)  # fmt: skip
         _linear_part(
             P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
             held_lat, fresh_lat,
@@ -1489,17 +1500,17 @@ def advance_etdrk4(
         _etd_half(xa, x, k1, x, c, E2, PH, h)
         _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
         _unmodal(zaB, xa, Ti, rigid)
-        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen)
+        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen, wc)
         _modal(k2, T, k2B)
         _etd_half(xb, x, k2, xa, c, E2, PH, h)
         _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
         _unmodal(zbB, xb, Ti, rigid)
-        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen)
+        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen, wc)
         _modal(k3, T, k3B)
         _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
         _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
         _unmodal(zcB, xc, Ti, rigid)
-        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen)
+        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen, wc)
         _modal(k4, T, k4B)
         _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
         _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
@@ -1511,7 +1522,7 @@ def advance_etdrk4(
             break
     # The outputs at the final state; their derivative stays in k1 for the next call.
     rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wheel_out, ws_out, body_out, x.shape[0] > 0,
-        rows, ss, crow, gen)  # fmt: skip
+        rows, ss, crow, gen, wc)  # fmt: skip
     _save_point(sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0])
     hdr[2] = 1.0
     return status, done
@@ -1579,6 +1590,7 @@ def derivative(x, u, P, ctab, cy0, cdy, trk, ts0, tds):
     ss = np.full(7, np.nan)
     crow = np.empty(N_COLUMNS)
     gen = np.empty(GEN_SIZE)
+    wc = wheel_scratch(gen)
     nout = x.shape[0] < 0  # a runtime False: see advance_ws
-    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wo, so, bo, nout, rows, ss, crow, gen)
+    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx, wo, so, bo, nout, rows, ss, crow, gen, wc)
     return dx
