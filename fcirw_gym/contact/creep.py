@@ -170,7 +170,7 @@ _TAN_3PI_8 = 2.41421356237309504880
 @njit(cache=True, _nrt=False, inline="always", error_model="numpy")
 def atan_nonneg(x):
     """atan(x) for x >= 0 without a library call or a branch (selects only), so that a loop of
-    it vectorises; error_model numpy: -1/x at x = 0 is computed and not selected."""
+    it vectorises; x = 0 divides 0 by 1 (the reductions share one quotient)."""
     big = x > _TAN_3PI_8
     mid = x > 0.66
     # One division for the three reductions (-1/x, (x-1)/(x+1), x/1): the selects would
