@@ -119,13 +119,6 @@ class ContactTable:
                     f"(n >= 2, {N_COLUMNS}) (contact.table's columns; fill_angle_columns "
                     "fills the last four)"
                 )
-        if self.raw.shape != self.values.shape:
-            raise ValueError(
-                f"ContactTable.raw has shape {self.raw.shape}, values {self.values.shape}: "
-                "they must be equal (one grid)"
-            )
-        for name in ("values", "raw"):
-            a = getattr(self, name)
             for side in range(2):
                 angle = a[:, DELTA_L + side]
                 if not (
@@ -136,6 +129,11 @@ class ContactTable:
                         f"ContactTable.{name}: the sine and cosine columns are not those of the "
                         "contact angles (fill_angle_columns computes them)"
                     )
+        if self.raw.shape != self.values.shape:
+            raise ValueError(
+                f"ContactTable.raw has shape {self.raw.shape}, values {self.values.shape}: "
+                "they must be equal (one grid)"
+            )
         if not (math.isfinite(self.dy) and self.dy > 0.0 and math.isfinite(self.y_min)):
             raise ValueError(
                 f"ContactTable: y_min = {self.y_min!r}, dy = {self.dy!r} m is not allowed: "

@@ -209,15 +209,16 @@ SCHEME_RK4, SCHEME_ETDRK4 = 0, 1
 MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not for standstill
 
 
-# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
-# reference counting): otherwise every call does an atomic incref/decref per array argument,
-# ~10 % of a step in perf (docs/performance.md).
 @njit(cache=True, _nrt=False, inline="always")
 def wheel_scratch(gen):
-    """The wheels' part of rhs's scratch gen, as the (N_W_ROWS, N_W_COLS) array rhs takes."""
+    """The wheels' part of rhs's scratch gen, as the (N_W_ROWS, N_W_COLS) array rhs takes (a
+    view; inlined into the kernels that carve it, not callable from Python)."""
     return gen[GEN_W0 : GEN_W0 + N_W_COLS * N_W_ROWS].reshape((N_W_ROWS, N_W_COLS))
 
 
+# Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
+# reference counting): otherwise every call does an atomic incref/decref per array argument,
+# ~10 % of a step in perf (docs/performance.md).
 @njit(cache=True, _nrt=False)
 def _track_rows(trk, ts0, tds, s_at, rows):
     """Interpolate the track table at each position in s_at into rows (k, N_TRACK_COLUMNS)."""
@@ -405,7 +406,7 @@ def _actuator_rate(x, u, P, i):
 @njit(cache=True, _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
-    wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen, wheels,
+    wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen, Wc,
 ):  # fmt: skip
     """State derivative dx = f(x, u); optionally fills the output arrays.
 
@@ -413,7 +414,7 @@ def rhs(
     table values (contact.table layout) on a uniform grid from cy0 step cdy [m]; trk: track
     table (layout track columns) from ts0 step tds [m]. Scratch arrays avoid allocation:
     scratch_rows (7, N_TRACK_COLUMNS), scratch_s (7,), crow (N_COLUMNS,), gen (GEN_SIZE,),
-    wheels = wheel_scratch(gen) (its wheels' part as (N_W_ROWS, N_W_COLS): carved once by the
+    Wc = wheel_scratch(gen) (its wheels' part as (N_W_ROWS, N_W_COLS): carved once by the
     caller, as a reshape costs a library call);
     scratch_rows is reused while x's position equals scratch_s[0], so a caller whose track,
     table grid or parameters may have changed since the last call sets scratch_s[0] = NaN.
@@ -508,7 +509,6 @@ def rhs(
     fric_total = 0.0
     # The wheels' contact in three passes: the creep law's inputs of all eight wheels, the law
     # (for Polach one vectorised loop over the wheels), then the forces and the equations.
-    Wc = wheels
     for i in range(4):
         j = i // 2
         b = 1 + j
@@ -737,15 +737,15 @@ def rhs(
             r_fw = P[P_R_FW]
             slip_l = r_d * om_l - r_fw * om_a
             slip_r = r_d * om_r - r_fw * om_a
+            cap = P[P_MU_F] * n_fp
+            band = P[P_STICK_BAND]
             f_l, f_r = _friction_pair(
-                tau_l, tau_r, slip_l, slip_r, P[P_MU_F] * n_fp, P[P_STICK_BAND], fp_rd_iw,
-                fp_inv_tau_s, fp_beta, fp_ab, fp_inv_ab, fp_inv_det,
+                tau_l, tau_r, slip_l, slip_r, cap, band, fp_rd_iw, fp_inv_tau_s, fp_beta, fp_ab,
+                fp_inv_ab, fp_inv_det,
             )  # fmt: skip
             dx[isp] = (tau_l - r_d * f_l) * inv_i_wheel
             dx[isp + 1] = (tau_r - r_d * f_r) * inv_i_wheel
             dx[isp + 2] = r_fw * (f_l + f_r) * inv_i_aux
-            cap = P[P_MU_F] * n_fp
-            band = P[P_STICK_BAND]
             gen[lin + LIN_STICK_L] = 1.0 if abs(slip_l) < band and abs(f_l) < cap else 0.0
             gen[lin + LIN_STICK_R] = 1.0 if abs(slip_r) < band and abs(f_r) < cap else 0.0
         fric_power = abs(f_l * slip_l) + abs(f_r * slip_r)
@@ -1463,8 +1463,8 @@ def advance_etdrk4(
     ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
     # The first stage's derivative is what the previous call's outputs evaluation left in k1
     # when nothing but the normal-force commands changed since: one rhs call less per control
-    # period. rhs's scratch gen then also holds that call's linear-part
-    # inputs, as a fresh call would leave them.
+    # period. rhs's scratch gen then also holds that call's linear-part inputs, as a fresh call
+    # would leave them.
     reuse = hdr[2] == 1.0 and _at_point(
         sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
     )
