@@ -8,6 +8,11 @@ interleaved rounds, so that a change of the machine's speed hits both alike. It 
 medians and minima per step, their ratio B/A, and whether both end in the same state (bit for
 bit). Revisions whose kernels take different arguments cannot be compared this way. The
 revision ``worktree`` is the files on disk (uncommitted changes included).
+
+``--part irregularity`` instead times each revision's ``sim/irregularity.py``: the alignment and
+cross-level of a random line's irregularity on its 0.1 m track grid (what a random scenario's
+reset spends most of its time on), interleaved as above, and prints the largest difference
+between the two in units of each one's peak.
 """
 
 from __future__ import annotations
@@ -45,6 +50,48 @@ def _module(rev: str, tag: str, folder: Path):
     return importlib.import_module(f"model_{tag}")
 
 
+def _irregularity_module(rev: str, tag: str, folder: Path):
+    """The revision's sim/irregularity.py as module irregularity_<tag>."""
+    if rev == WORKTREE:
+        src = (REPO / "fcirw_gym/sim/irregularity.py").read_text()
+    else:
+        src = subprocess.run(
+            ["git", "show", f"{rev}:fcirw_gym/sim/irregularity.py"],
+            cwd=REPO, capture_output=True, text=True, check=True,
+        ).stdout  # fmt: skip
+    (folder / f"irregularity_{tag}.py").write_text(src)
+    return importlib.import_module(f"irregularity_{tag}")
+
+
+def _irregularity_ab(rev_a: str, rev_b: str, rounds: int, length_m: float) -> None:
+    from fcirw_gym.env.scenarios import scenario_from_seed
+
+    irr = dict(scenario_from_seed(1).irregularity)  # a scenario keeps it as a dict
+    s = 0.1 * np.arange(-200, int(round(length_m / 0.1)) + 1)
+    with tempfile.TemporaryDirectory(prefix="fcirw_ab_") as tmp:
+        sys.path.insert(0, tmp)
+        mods = {"a": _irregularity_module(rev_a, "a", Path(tmp)),
+                "b": _irregularity_module(rev_b, "b", Path(tmp))}  # fmt: skip
+        gens = {tag: M.Irregularity.from_dict(irr) for tag, M in mods.items()}
+        res = {tag: g.evaluate(s, end_default_m=length_m) for tag, g in gens.items()}  # compile
+        times: dict[str, list[float]] = {"a": [], "b": []}
+        for _ in range(rounds):
+            for tag, g in gens.items():
+                t = time.perf_counter()
+                g.evaluate(s, end_default_m=length_m)
+                times[tag].append((time.perf_counter() - t) * 1e3)
+    a, b = np.array(times["a"]), np.array(times["b"])
+    diff = max(
+        float(np.abs(x - y).max() / max(np.abs(x).max(), 1e-300))
+        for x, y in zip(res["a"], res["b"], strict=True)
+    )
+    print(f"irregularity of scenario seed 1 on {s.size} points (0.1 m), {rounds} rounds:")
+    print(f"  A {rev_a}: median {np.median(a):.2f} ms (min {a.min():.2f})")
+    print(f"  B {rev_b}: median {np.median(b):.2f} ms (min {b.min():.2f})")
+    print(f"  B/A: median {np.median(b) / np.median(a):.3f}, min {b.min() / a.min():.3f}; "
+          f"largest difference {diff:.1e} of the peak (align, rate, cross, rate)")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rev_a")
@@ -60,8 +107,18 @@ def main() -> None:
         help="steps per call, each call followed by outputs() as the environments and "
         "simulate() run (0: the whole second in one call, no outputs)",
     )
+    ap.add_argument(
+        "--part",
+        default="core",
+        choices=("core", "irregularity"),
+        help="core: the exponential kernel (above); irregularity: a random line's harmonic sums",
+    )
+    ap.add_argument("--length", type=float, default=1300.0, help="irregularity: line length [m]")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO))
+    if args.part == "irregularity":
+        _irregularity_ab(args.rev_a, args.rev_b, args.rounds, args.length)
+        return
     from benchmarks.bench_sim import SIM_SPEED, _track, _vehicle
     from fcirw_gym.sim.runner import Simulation
 
