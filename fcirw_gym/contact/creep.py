@@ -45,8 +45,16 @@ POLACH_KA = 1.0
 POLACH_KS = 1.0
 
 
+#: numba's fastmath flags of the physics core (this module and core.model): LLVM may fuse
+#: a * b + c into one multiply-add, rounded once instead of twice (so at least as accurate;
+#: ~5 % of a step side by side, docs/performance.md). Nothing else: no reassociation and no
+#: finite-math assumptions, so NaN and inf keep their IEEE meaning.
+FMA_ONLY = {"contract"}  # a set: numba takes no frozenset
+
 # _nrt=False on kernels that neither allocate nor return arrays: see core/model.py (_track_rows).
-@njit(cache=True, _nrt=False)
+
+
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     c = math.sqrt(a * b)
     gc2 = shear_modulus * c * c
@@ -56,7 +64,7 @@ def _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33):
     return tx, ty, mz
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def _shen_hedrick_elkins(
     xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33
 ):
@@ -76,7 +84,7 @@ def _shen_hedrick_elkins(
     return eps * tx, eps * ty, eps * mz
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def polach_spin_factor(a_over_b):
     """Polach's (1999) spin factor k_S = 1 + 6.3 (1 - exp(-a/b)) of the lateral spin force (-).
 
@@ -87,7 +95,7 @@ def polach_spin_factor(a_over_b):
     return 1.0 + 6.3 * (1.0 - math.exp(-a_over_b))
 
 
-@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always", error_model="numpy")
 def _polach_point(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
     """(Tx, Ty, Mz) [N, N, N m] of Polach's law at one contact (creepages [-], spin [1/m], a, b
     [m], normal_load [N], shear_modulus [Pa], Kalker's C11..C33 and the spin factor ks [-]);
@@ -140,7 +148,7 @@ def _polach_point(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c
     return (tx if ok else 0.0), (ty if ok else 0.0), (scale * mz_lin if ok else 0.0)
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, error_model="numpy")
 def _polach(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33, ks):
     """Polach's law at one contact (_polach_point; its own error model, see there)."""
     return _polach_point(
@@ -167,7 +175,7 @@ _ATAN_MOREBITS = 6.123233995736765886130e-17
 _TAN_3PI_8 = 2.41421356237309504880
 
 
-@njit(cache=True, _nrt=False, inline="always", error_model="numpy")
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always", error_model="numpy")
 def atan_nonneg(x):
     """atan(x) for x >= 0 without a library call or a branch (selects only), so that a loop of
     it vectorises; x = 0 divides 0 by 1 (the reductions share one quotient)."""
@@ -193,7 +201,7 @@ _CBRT_N_REF = _N_REF ** (1.0 / 3.0)
 _T_LO, _T_HI = 0.1, 3.5
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, error_model="numpy")
 def hertz_semi_axes_wheels(W, n_wheels):
     """The Hertz semi-axes a, b of the wheels in columns 0..n_wheels-1 of W in place: rows CW_A
     and CW_B hold a / N^(1/3) and b / N^(1/3) on entry (the contact table's coefficients),
@@ -217,7 +225,7 @@ def hertz_semi_axes_wheels(W, n_wheels):
         W[CW_B, j] *= W[CW_ROOT, j]
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, error_model="numpy")
 def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
     """Polach's law (_polach_point) for the wheels in the columns 0..n_wheels-1 of W (rows
     CW_*): the inputs in, (Tx, Ty, Mz) out into rows CW_TX, CW_TY, CW_MZ. The point form has no
@@ -243,7 +251,7 @@ def creep_wheels_polach(W, n_wheels, mu, shear_modulus):
         )
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, nx, ny):
     if mu <= 0.0:
         return 0.0, 0.0, 0.0
@@ -312,7 +320,7 @@ def _fastsim(xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c
     return fx * dy, fy * dy, mz * dy
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def creep_force_ks(
     law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
     spin_factor, fastsim_nx, fastsim_ny,
@@ -332,7 +340,7 @@ def creep_force_ks(
     )  # fmt: skip
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def creep_force_other(
     law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
     fastsim_nx, fastsim_ny,
@@ -354,7 +362,7 @@ def creep_force_other(
     return _linear(xi_x, xi_y, spin, a, b, shear_modulus, c11, c22, c23, c33)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
 def creep_force_nb(
     law, xi_x, xi_y, spin, a, b, normal_load, mu, shear_modulus, c11, c22, c23, c33,
     fastsim_nx, fastsim_ny,
