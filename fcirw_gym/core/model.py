@@ -210,7 +210,7 @@ SCHEME_RK4, SCHEME_ETDRK4 = 0, 1
 MIN_SPEED = 0.5  # m/s, floor of V in creepage denominators: the model is not for standstill
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def wheel_scratch(gen):
     """The wheels' part of rhs's scratch gen, as the (N_W_ROWS, N_W_COLS) array rhs takes (a
     view; inlined into the kernels that carve it, not callable from Python)."""
@@ -219,8 +219,10 @@ def wheel_scratch(gen):
 
 # Kernels that neither allocate nor return arrays are compiled with _nrt=False (numba without its
 # reference counting): otherwise every call does an atomic incref/decref per array argument,
-# ~10 % of a step in perf (docs/performance.md).
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+# ~10 % of a step in perf (docs/performance.md). All of them: fastmath=FMA_ONLY (contact.creep)
+# and error_model="numpy", under which a division by zero gives inf or NaN, which the step's
+# finiteness check turns into status 1, instead of a test and a raise at every division.
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _track_rows(trk, ts0, tds, s_at, rows):
     """Interpolate the track table at each position in s_at into rows (k, N_TRACK_COLUMNS)."""
     n = trk.shape[0]
@@ -247,7 +249,7 @@ _COS_Z = (-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0, 1.0 /
 _SMALL_ANGLE = 0.125  # rad; the S1002 dynamics table turns by at most 0.078 rad per cell
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _contact_row(ctab, cy0, cdy, y, row):
     """Interpolate the contact table at y into row; returns d(ROLL)/dy of the cell.
 
@@ -288,7 +290,7 @@ def _contact_row(ctab, cy0, cdy, y, row):
     return (ctab[i + 1, ROLL] - ctab[i, ROLL]) / cdy
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _spring_pair(
     yA, rA, pA, vyA, vrA, vpA,
     yB, rB, pB, vyB, vrB, vpB,
@@ -331,7 +333,7 @@ def _spring_pair(
     gen[8] = fy
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _add_pair_forces(F, gen, iA, iB):
     """Add a spring pair's generalised forces (gen[0:3] on body A, gen[3:6] on body B) to F."""
     for k in range(3):
@@ -339,7 +341,7 @@ def _add_pair_forces(F, gen, iA, iB):
         F[iB + k] += gen[3 + k]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, band, rd_iw, inv_tau_s, beta, ab, inv_ab,
                    inv_det):  # fmt: skip
     """Karnopp stick-slip friction of the two friction wheels against the two discs.
@@ -382,7 +384,7 @@ def _friction_pair(tau_l, tau_r, slip_l, slip_r, cap, band, rd_iw, inv_tau_s, be
     return f_l, f_r
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _friction_constants(P):
     """The friction pair's constants: r_disc / I_wheel [1/(kg m)], 1 / tau_s [1/s],
     beta = r_fw^2 / I_aux, alpha + beta (alpha = r_disc^2 / I_wheel) [1/kg], 1 / (alpha + beta)
@@ -394,7 +396,7 @@ def _friction_constants(P):
             1.0 / (ab * ab - beta * beta))  # fmt: skip
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _actuator_rate(x, u, P, i):
     """d/dt of wheelset i's friction-pair normal force [N/s]: the command bounded to
     [0, N_max], a first-order lag, the rate limit. The only part of rhs that depends on the
@@ -404,7 +406,7 @@ def _actuator_rate(x, u, P, i):
     return min(P[P_ACT_RATE], max(-P[P_ACT_RATE], rate))
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def rhs(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dx,
     wheel_out, ws_out, body_out, want_outputs, scratch_rows, scratch_s, crow, gen, Wc,
@@ -811,7 +813,7 @@ def rhs(
             body_out[k, B_YAW_RATE] = x[VEL + base + 2]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _all_finite(v):
     for k in range(v.shape[0]):
         if not math.isfinite(v[k]):
@@ -833,7 +835,7 @@ _F3 = -np.array([-1 / 6, 0.0, 1 / 120, 1 / 360, 1 / 1680, 1 / 10080, 1 / 72576,
 _PHI1 = np.array([1.0 / math.factorial(j + 1) for j in range(12)])  # phi1(z) = (e^z - 1) / z
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _poly(c, z):
     acc = 0.0
     for k in range(c.shape[0] - 1, -1, -1):
@@ -841,7 +843,7 @@ def _poly(c, z):
     return acc
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _etd_weights(z):
     """exp(z), exp(z/2), phi1(z/2) = (exp(z/2) - 1)/(z/2), and ETDRK4's f1, f2, f3 at z = h c."""
     e2 = math.exp(0.5 * z)
@@ -855,7 +857,7 @@ def _etd_weights(z):
     return e, e2, (e2 - 1.0) / (0.5 * z), f1, f2, f3
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _no_linear_part(tab):
     """Set a weight table (rows c, E, E2, PH, W1, W2, W3 over its slots) to a linear part of
     zero: _etd_weights(0), i.e. classic RK4's weights."""
@@ -866,7 +868,7 @@ def _no_linear_part(tab):
             tab[1 + r, j] = w[r]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _sym_eig(S, nb, Q, lam):
     """S = Q diag(lam) Q^T for the symmetric leading nb x nb block of S (nb <= 3), by cyclic
     Jacobi rotations (robust for the near-equal and zero eigenvalues these blocks have).
@@ -914,7 +916,7 @@ def _sym_eig(S, nb, Q, lam):
         lam[p] = S[p, p]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _modal(v, T, out):
     """out[4 i + p] = (T[i] v_i)[p]: each wheelset's block slots v_i = (yaw rate, left, right,
     shaft spin) in modal coordinates. The slots are addressed directly (no index array), so
@@ -928,7 +930,7 @@ def _modal(v, T, out):
             out[4 * i + p] = T[i, p, 0] * v0 + T[i, p, 1] * v1 + T[i, p, 2] * v2 + T[i, p, 3] * v3
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _unmodal(zB, out, Ti, rigid):
     """Wheelset i's block slots in out = Ti[i] zB[4 i : 4 i + 4] (the slots of _modal); a rigid
     wheelset's right spin slot is then set equal to its left one (the core stores that one
@@ -952,7 +954,7 @@ def _unmodal(zB, out, Ti, rigid):
             out[SPIN0 + 3 * i + 1] = out[SPIN0 + 3 * i]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _invert4(A, Ai, W):
     """Ai <- A^-1 for a 4 x 4 A by Gauss-Jordan elimination with partial pivoting (W: 4 x 8)."""
     for r in range(4):
@@ -1067,7 +1069,7 @@ def reset_workspace(ws: tuple[np.ndarray, ...], car: int | None = None) -> None:
 REFRESH_TOL = 0.1  # relative change of a wheel's f11 that rebuilds its block (_linear_part)
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
     """Per spin mode m (MODE_*): A[m] maps a wheelset's slots (yaw rate, left, right, shaft
     spin) to (yaw rate, cluster spins..., in-cluster slips or unused), Ai[m] = A[m]^-1.
@@ -1154,7 +1156,7 @@ def _spin_clusters(P, A, Ai, inertia, on_l, on_r, n_cl, W):
                     Ai[m, r, k] = A[m, r, k]
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _linear_part(
     P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
     held_lat, fresh_lat,
@@ -1258,7 +1260,7 @@ def _linear_part(
             cb[4 * i + p] = -lam[p] if p < nb else c_slip
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _after_step(x, x_prev, y_limit):
     """The check after each step: 1 (and x restored to x_prev) for a non-finite state, 2 for a
     wheelset beyond y_limit [m] (derailment; the step counts as done), else 0."""
@@ -1272,7 +1274,7 @@ def _after_step(x, x_prev, y_limit):
     return 0
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _etd_half(out, z, k, zs, c, E2, PH, h):
     """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
     k - c zs is the explicit part N = f - c z at the stage's state."""
@@ -1280,7 +1282,7 @@ def _etd_half(out, z, k, zs, c, E2, PH, h):
         out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
     for j in range(out.shape[0]):
@@ -1289,7 +1291,7 @@ def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
         out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False, inline="always")
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
     """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
     for j in range(z.shape[0]):
@@ -1380,7 +1382,7 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
 ADVANCE_ETDRK4_OUTPUTS = True
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def advance_etdrk4(
     x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out, ws_out, body_out
 ):
@@ -1547,7 +1549,7 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
                    ws_out, body_out)  # fmt: skip
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _save_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
     """Record in at the point outputs' derivative was computed at (see _at_point)."""
     for k in range(N_STATE):
@@ -1561,7 +1563,7 @@ def _save_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
     at[o + 4], at[o + 5] = n_ctab, n_trk
 
 
-@njit(cache=True, fastmath=FMA_ONLY, _nrt=False)
+@njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def _at_point(at, x, u, P, cy0, cdy, ts0, tds, n_ctab, n_trk):
     """Whether the last outputs evaluation (the end of advance_etdrk4) saved exactly this point
     in at (x, the acceleration input, P, the tables' grids; the normal-force commands may
