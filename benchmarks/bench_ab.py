@@ -145,6 +145,9 @@ def main() -> None:
             # arguments (and need no outputs() call after it).
             folded = getattr(M, "ADVANCE_ETDRK4_OUTPUTS", False)
             tail = outs if folded else ()
+            if getattr(M, "ADVANCE_ETDRK4_INTERVALS", False):
+                # Revisions whose kernel runs intervals: one interval per call, u as it is.
+                tail = (*(o[None] for o in outs), M.NO_DRIVE, M.NO_STATES)
             if args.period <= 0:
                 kernel(x, *common, args.dt, n, veh.y_limit, ws, *tail)
             else:

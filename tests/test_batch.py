@@ -72,10 +72,10 @@ def _per_car(args, calls):
         tab = (out["ctabs"][c], out["cy0s"][c], out["cdys"][c])
         trk = (out["trks"][c], out["ts0s"][c], out["tdss"][c])
         for _ in range(calls):
-            st, done = M.advance_etdrk4(
+            st, done, _ = M.advance_etdrk4(
                 out["X"][c], out["U"][c], out["Ps"][c], *tab, *trk, out["dt"], out["n_steps"],
-                out["y_limits"][c], tuple(w[c] for w in out["wss"]), out["wheel_out"][c],
-                out["ws_out"][c], out["body_out"][c],
+                out["y_limits"][c], tuple(w[c] for w in out["wss"]), out["wheel_out"][c : c + 1],
+                out["ws_out"][c : c + 1], out["body_out"][c : c + 1], M.NO_DRIVE, M.NO_STATES,
             )  # fmt: skip
         out["status"][c], out["steps"][c] = st, done
     return out

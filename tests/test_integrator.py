@@ -174,10 +174,12 @@ def test_advance_ws_dispatches_on_the_scheme(irregular_track):
                 irregular_track.s0, irregular_track.ds, 1e-3, 200, veh.y_limit)  # fmt: skip
         x_ws, x_k = sim.x.copy(), sim.x.copy()
         assert M.advance_ws(x_ws, *args, M.new_workspace()) == (0, 200)
-        outs = (np.empty((8, L.N_WHEEL_OUT)), np.empty((4, L.N_WS_OUT)),
-                np.empty((3, L.N_BODY_OUT)))  # fmt: skip
-        extra = (M.new_workspace(), *outs) if integrator == "etdrk4" else ()
-        assert kernel(x_k, *args, *extra) == (0, 200)
+        outs = (np.empty((1, 8, L.N_WHEEL_OUT)), np.empty((1, 4, L.N_WS_OUT)),
+                np.empty((1, 3, L.N_BODY_OUT)), M.NO_DRIVE, M.NO_STATES)  # fmt: skip
+        if integrator == "etdrk4":  # one interval: (status, steps, intervals)
+            assert kernel(x_k, *args, M.new_workspace(), *outs) == (0, 200, 1)
+        else:
+            assert kernel(x_k, *args) == (0, 200)
         assert sim.advance(200) == (0, 200)
         assert np.array_equal(x_ws, x_k) and np.array_equal(sim.x, x_k)
 

@@ -142,11 +142,15 @@ def _reference_run(veh, track, v_of_t, cmds, x0, dt, n_out, n_sub):
     return np.array(ts), np.array(xs), np.array(wheels)
 
 
-@pytest.mark.parametrize("case", ["constant", "speed_profile", "schedule", "derails"])
+@pytest.mark.parametrize(
+    "case",
+    ["constant", "speed_profile", "schedule", "derails", "progress", "derails_progress", "stop"],
+)
 def test_simulate_loop_equals_the_simulation_steps(case, track):
-    """simulate() calls the core's kernels itself, writing the outputs into its records: the
-    same records, bit for bit, as the Simulation's own steps, also for a run that ends early
-    by derailment."""
+    """simulate() has the kernel run its intervals, writing the outputs and states into its
+    records (in one call, or in chunks of 1 % under a progress bar; a stop_when callable runs
+    them one call each): the same records, bit for bit, as the Simulation's own steps, also
+    for a run that ends early by derailment."""
     from fcirw_gym.sim.runner import simulate
 
     veh = _vehicle("fcirw")
@@ -162,14 +166,20 @@ def test_simulate_loop_equals_the_simulation_steps(case, track):
     elif case == "schedule":
         cmds = np.random.default_rng(2).uniform(0.0, veh.params[M.P_N_MAX], (n_out, 4))
         kw["normal_force"] = cmds
-    elif case == "derails":
+    elif case.startswith("derails"):
         x0 = veh.initial_state(50.0, normal_force=cmds[0])
         x0[M.WS0] = 0.9 * veh.y_limit
         x0[M.VEL + M.WS0] = 2.0  # m/s towards the flange: off the table within the run
         kw["initial_state"] = x0
+    if case.endswith("progress"):
+        kw["progress"] = True
+    elif case == "stop":
+        kw["stop_when"] = lambda t, x: False
     res = simulate(veh, track, speed, 1.0, dt=dt, raise_on_failure=False, **kw)
     ts, xs, wheels = _reference_run(veh, track, v_of_t, cmds, x0, dt, n_out, 10)
-    assert (res.status == "derailed") == (case == "derails")
+    assert (res.status == "derailed") == case.startswith("derails")
+    if case.startswith("derails"):
+        assert 1 < len(res.t) < n_out + 1  # it ended inside the run
     assert np.array_equal(res.t, ts) and np.array_equal(res.state, xs)
     assert np.array_equal(res.wheel, wheels)
 

@@ -21,9 +21,10 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+import numpy as np
 from numba import njit
 
-from fcirw_gym.core.model import WS_SHAPES, advance_etdrk4
+from fcirw_gym.core.model import N_STATE, WS_SHAPES, advance_etdrk4
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 #: Directories whose Python sources the compiled batch kernel depends on (model.advance_etdrk4,
@@ -61,13 +62,16 @@ def _build(stamp: str):
         ranges do not overlap.
         """
         stamp  # noqa: B018 - keeps the source hash in the closure, hence in the cache key
+        no_drive = np.empty((0, 5))  # advance_etdrk4: u as it is, no state record
+        no_states = np.empty((0, N_STATE))
         for c in range(lo, hi):
             if status[c] != 0:
                 continue
             ws = (wss[0][c], wss[1][c], wss[2][c])
-            st, done = advance_etdrk4(
+            st, done, _ = advance_etdrk4(
                 X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
-                n_steps, y_limits[c], ws, wheel_out[c], ws_out[c], body_out[c],
+                n_steps, y_limits[c], ws, wheel_out[c:c + 1], ws_out[c:c + 1],
+                body_out[c:c + 1], no_drive, no_states,
             )  # fmt: skip
             status[c] = st
             steps[c] = done

@@ -1372,26 +1372,44 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
         wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((8, N_WHEEL_OUT))
         so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((4, N_WS_OUT))
         bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((3, N_BODY_OUT))
-        return advance_etdrk4(
-            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wo, so, bo
-        )
+        status, done, _ = advance_etdrk4(
+            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws,
+            wo.reshape((1, 8, N_WHEEL_OUT)), so.reshape((1, 4, N_WS_OUT)),
+            bo.reshape((1, 3, N_BODY_OUT)), NO_DRIVE, NO_STATES,
+        )  # fmt: skip
+        return status, done
     return advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
 
 
 #: advance_etdrk4 fills the outputs at the final state itself (benchmarks/bench_ab.py).
 ADVANCE_ETDRK4_OUTPUTS = True
+#: advance_etdrk4 runs intervals (outputs with a leading interval axis, drive and states
+#: arguments, a third return value; benchmarks/bench_ab.py).
+ADVANCE_ETDRK4_INTERVALS = True
+#: advance_etdrk4's drive and states when u is used as it is and no state is recorded (empty,
+#: of the types every caller passes, so that the kernel is compiled once).
+NO_DRIVE = np.zeros((0, 5))
+NO_STATES = np.zeros((0, N_STATE))
 
 
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
 def advance_etdrk4(
-    x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out, ws_out, body_out
-):
-    """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments'
-    batch calls), then the outputs at the final state (as ``outputs``) into wheel_out (8,
-    N_WHEEL_OUT), ws_out (4, N_WS_OUT), body_out (3, N_BODY_OUT): every caller wants them after
-    a control period, and their derivative is the next call's first stage, so they cost no
-    rhs call of their own. n_steps = 0: the outputs only. On a linear part of zero it is the
-    same RK4."""
+    x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out, ws_out, body_out,
+    drive, states,
+):  # fmt: skip
+    """advance_ws's SCHEME_ETDRK4 (whatever P[P_SCHEME] says; the kernel the environments and
+    simulate call) over n_int = wheel_out.shape[0] intervals of n_steps steps each; after each
+    interval k the outputs at its end (as ``outputs``) into wheel_out[k] (n_int, 8,
+    N_WHEEL_OUT), ws_out[k] (n_int, 4, N_WS_OUT), body_out[k] (n_int, 3, N_BODY_OUT), and x
+    into states[k] when states (n_int or 0, N_STATE) has rows: every caller wants the outputs
+    after a control period, and their derivative is the next interval's first stage, so they
+    cost no rhs call of their own. drive (n_int, 5), when it has rows, sets u before interval k:
+    the normal-force commands drive[k, :4] [N] and the acceleration that reaches the speed
+    drive[k, 4] [m/s] at the interval's end, (drive[k, 4] - V) / (n_steps dt) (simulate's
+    intervals in one call: no Python between them); with no rows u is used as it is.
+    n_steps = 0: the outputs only. Stops after the interval in which a step fails. Returns
+    (status, steps done in all, intervals done, the failing one included). On a linear part of
+    zero it is the same RK4."""
     n = x.shape[0]
     if n != N_STATE:  # the workspace's stage rows hold N_STATE values
         raise ValueError("advance_etdrk4: x must hold N_STATE values")
@@ -1464,71 +1482,93 @@ def advance_etdrk4(
     for m in range(N_MODES):
         n_cl[m] = int(n_cl_f[m])
     ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
-    # The first stage's derivative is what the previous call's outputs evaluation left in k1
-    # when nothing but the normal-force commands changed since: one rhs call less per control
-    # period. rhs's scratch gen then also holds that call's linear-part inputs, as a fresh call
-    # would leave them.
-    reuse = hdr[2] == 1.0 and _at_point(
-        sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
-    )
-    if n_steps > 0:
-        hdr[2] = 0.0
+    n_int = wheel_out.shape[0]
+    total = 0
+    intervals = 0
     status = 0
-    done = n_steps
-    for step in range(n_steps):
-        for k in range(n):
-            x_prev[k] = x[k]
-        if step == 0 and reuse:
+    for it in range(n_int):
+        if drive.shape[0] > 0:
             for i in range(4):
-                k1[NORMAL0 + i] = _actuator_rate(x, u, P, i)
-        else:
-            rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow, gen,
-                wc)  # fmt: skip
-        _linear_part(
-            P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held, fresh,
-            held_lat, fresh_lat,
-        )  # fmt: skip
-        for i in range(4):
-            if fresh_lat[i]:
-                k = VEL + WS0 + 2 * i
-                E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c[k])
-            if fresh[i]:
-                for p in range(4):
-                    q = 4 * i + p  # cb[q] = 0 (an unused coordinate) gives RK4's weights
-                    EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = _etd_weights(h * cb[q])
-        _modal(x, T, zB)
-        _modal(k1, T, k1B)
-        # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
-        # overwritten by _unmodal) and on the blocks' modal coordinates alike.
-        _etd_half(xa, x, k1, x, c, E2, PH, h)
-        _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
-        _unmodal(zaB, xa, Ti, rigid)
-        rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow, gen, wc)
-        _modal(k2, T, k2B)
-        _etd_half(xb, x, k2, xa, c, E2, PH, h)
-        _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
-        _unmodal(zbB, xb, Ti, rigid)
-        rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow, gen, wc)
-        _modal(k3, T, k3B)
-        _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
-        _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
-        _unmodal(zcB, xc, Ti, rigid)
-        rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow, gen, wc)
-        _modal(k4, T, k4B)
-        _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
-        _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
-        _unmodal(zB, x, Ti, rigid)
-        st = _after_step(x, x_prev, y_limit)
-        if st != 0:
-            status = st
-            done = step + (st == 2)
+                u[U_NORMAL_CMD0 + i] = drive[it, i]
+            u[U_ACCEL] = (drive[it, 4] - x[SPEED]) / (n_steps * dt)
+        # The first stage's derivative is what the previous interval's (or call's) outputs
+        # evaluation left in k1 when nothing but the normal-force commands changed since: one
+        # rhs call less per control period. rhs's scratch gen then also holds that evaluation's
+        # linear-part inputs, as a fresh call would leave them.
+        reuse = hdr[2] == 1.0 and _at_point(
+            sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
+        )
+        if n_steps > 0:
+            hdr[2] = 0.0
+        status = 0
+        done = n_steps
+        for step in range(n_steps):
+            for k in range(n):
+                x_prev[k] = x[k]
+            if step == 0 and reuse:
+                for i in range(4):
+                    k1[NORMAL0 + i] = _actuator_rate(x, u, P, i)
+            else:
+                rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wo, so, bo, nout, rows, ss, crow,
+                    gen, wc)  # fmt: skip
+            _linear_part(
+                P, gen, c, cb, T, Ti, A, Ai, inertia, on_l, on_r, n_cl, S, Q, lam, msq, held,
+                fresh, held_lat, fresh_lat,
+            )  # fmt: skip
+            for i in range(4):
+                if fresh_lat[i]:
+                    k = VEL + WS0 + 2 * i
+                    E[k], E2[k], PH[k], W1[k], W2[k], W3[k] = _etd_weights(h * c[k])
+                if fresh[i]:
+                    for p in range(4):
+                        q = 4 * i + p  # cb[q] = 0 (an unused coordinate) gives RK4's weights
+                        w = _etd_weights(h * cb[q])
+                        EB[q], E2B[q], PHB[q], W1B[q], W2B[q], W3B[q] = w
+            _modal(x, T, zB)
+            _modal(k1, T, k1B)
+            # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
+            # overwritten by _unmodal) and on the blocks' modal coordinates alike.
+            _etd_half(xa, x, k1, x, c, E2, PH, h)
+            _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
+            _unmodal(zaB, xa, Ti, rigid)
+            rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
+                gen, wc)  # fmt: skip
+            _modal(k2, T, k2B)
+            _etd_half(xb, x, k2, xa, c, E2, PH, h)
+            _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
+            _unmodal(zbB, xb, Ti, rigid)
+            rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
+                gen, wc)  # fmt: skip
+            _modal(k3, T, k3B)
+            _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
+            _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
+            _unmodal(zcB, xc, Ti, rigid)
+            rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
+                gen, wc)  # fmt: skip
+            _modal(k4, T, k4B)
+            _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
+            _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
+            _unmodal(zB, x, Ti, rigid)
+            st = _after_step(x, x_prev, y_limit)
+            if st != 0:
+                status = st
+                done = step + (st == 2)
+                break
+        # The outputs at the interval's end; their derivative stays in k1 for the next one.
+        rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wheel_out[it], ws_out[it], body_out[it],
+            x.shape[0] > 0, rows, ss, crow, gen, wc)  # fmt: skip
+        _save_point(
+            sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0]
+        )
+        hdr[2] = 1.0
+        if states.shape[0] > 0:
+            for k in range(n):
+                states[it, k] = x[k]
+        total += done
+        intervals = it + 1
+        if status != 0:
             break
-    # The outputs at the final state; their derivative stays in k1 for the next call.
-    rhs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, k1, wheel_out, ws_out, body_out, x.shape[0] > 0,
-        rows, ss, crow, gen, wc)  # fmt: skip
-    _save_point(sc[_O_AT : _O_AT + N_AT], x, u, P, cy0, cdy, ts0, tds, ctab.shape[0], trk.shape[0])
-    hdr[2] = 1.0
-    return status, done
+    return status, total, intervals
 
 
 def advance(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit):
@@ -1545,8 +1585,8 @@ def outputs(x, u, P, ctab, cy0, cdy, trk, ts0, tds, wheel_out, ws_out, body_out,
     workspace part "stages"[0], and the point it was computed at is saved for advance_etdrk4's
     first stage (see there). advance_etdrk4 with no step: one compiled kernel less to build on
     a fresh machine."""
-    advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, 0.0, 0, math.inf, ws, wheel_out,
-                   ws_out, body_out)  # fmt: skip
+    advance_etdrk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, 0.0, 0, math.inf, ws,
+                   wheel_out[None], ws_out[None], body_out[None], NO_DRIVE, NO_STATES)  # fmt: skip
 
 
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)

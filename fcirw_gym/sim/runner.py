@@ -210,7 +210,7 @@ class Simulation:
         exponential integrator the outputs at the final state are then fresh as well."""
         args = self._kernel_args(n_steps)
         if self._exponential:
-            status, done = M.advance_etdrk4(*args, self.wheel_out, self.ws_out, self.body_out)
+            status, done, _ = M.advance_etdrk4(*args, *self._one_interval())
         else:
             status, done = M.advance_ws(*args)
         self.t += done * self.dt
@@ -240,10 +240,10 @@ class Simulation:
         dt = self.dt
         if self._exponential:
             kernel = M.advance_etdrk4
-            full = (*args, self.wheel_out, self.ws_out, self.body_out)
+            full = (*args, *self._one_interval())
 
             def step() -> tuple[int, int]:
-                status, done = kernel(*full)
+                status, done, _ = kernel(*full)
                 self.t += done * dt
                 return status, done
 
@@ -256,6 +256,12 @@ class Simulation:
                 return status, done
 
         return step
+
+    def _one_interval(self) -> tuple[np.ndarray, ...]:
+        """advance_etdrk4's outputs (one interval: views of the outputs held now), drive and
+        states arguments for a call that uses u as it is."""
+        return (self.wheel_out[None], self.ws_out[None], self.body_out[None], M.NO_DRIVE,
+                M.NO_STATES)  # fmt: skip
 
     def compute_outputs(self) -> None:
         tab = self._tab
@@ -373,40 +379,79 @@ def simulate(
         from tqdm import tqdm
 
         bar = tqdm(total=n_out, desc="simulate", unit="out", leave=False)
-    for k in range(1, n_out + 1):
-        t0 = sim.t
-        if schedule is not None:
-            cmd = schedule[k - 1]
-        elif control is not None:
-            cmd = np.asarray(control(t0, x), dtype=float)
-            if cmd.shape != (4,) and cmd.size != 1:
-                raise ValueError(f"normal_force callable returned shape {cmd.shape}; expected (4,)")
-            if not np.all(np.isfinite(cmd)):
-                raise ValueError(f"normal_force callable returned non-finite values {cmd}")
-        v_target = vfun(t0 + out_dt)
-        u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd
-        u[M.U_ACCEL] = (v_target - x[L.SPEED]) / out_dt
-        if exponential:
-            status, done = advance_etdrk4(
-                x, *common, dt, steps_per_out, y_limit, ws, wheel[k], wss[k], bodies[k]
-            )
-            sim.t += done * dt
-        else:
-            status, _ = sim.advance(steps_per_out)
-        if status != 0:
-            message = sim.failure_message(status)
-            status_name = "unstable" if status == 1 else "derailed"
-            if raise_on_failure:
-                raise SimulationError(message)
+    if exponential and control is None and stop_when is None:
+        # Every interval's inputs are known beforehand: the kernel runs the intervals itself
+        # (in chunks of ~1 % when a progress bar shows), no Python and no kernel call between
+        # them (~1.2x on a 2 ms run; docs/performance.md). The same steps, inputs and times as
+        # the loop below, bit for bit.
+        drive = np.empty((n_out, 5))
+        t = sim.t
+        for k in range(1, n_out + 1):
+            drive[k - 1, :4] = schedule[k - 1] if schedule is not None else cmd
+            drive[k - 1, 4] = vfun(t + out_dt)
+            t += steps_per_out * dt
+            ts[k] = t
+        chunk = n_out if bar is None else max(1, -(-n_out // 100))
+        k = 1
+        while k <= n_out:
+            k_end = min(n_out, k + chunk - 1)
+            rows = slice(k, k_end + 1)
+            status, done, n_done = advance_etdrk4(
+                x, *common, dt, steps_per_out, y_limit, ws, wheel[rows], wss[rows],
+                bodies[rows], drive[k - 1 : k_end], states[rows],
+            )  # fmt: skip
+            if status != 0:
+                k_last = k + n_done - 1
+                ts[k_last] = ts[k_last - 1] + (done - (n_done - 1) * steps_per_out) * dt
+                sim.t = ts[k_last]
+                message = sim.failure_message(status)
+                status_name = "unstable" if status == 1 else "derailed"
+                if raise_on_failure:
+                    raise SimulationError(message)
+                break
+            sim.t = ts[k_end]
+            k_last = k_end
+            if bar is not None:
+                bar.update(k_end - k + 1)
+            k = k_end + 1
+    else:
+        for k in range(1, n_out + 1):
+            t0 = sim.t
+            if schedule is not None:
+                cmd = schedule[k - 1]
+            elif control is not None:
+                cmd = np.asarray(control(t0, x), dtype=float)
+                if cmd.shape != (4,) and cmd.size != 1:
+                    raise ValueError(
+                        f"normal_force callable returned shape {cmd.shape}; expected (4,)"
+                    )
+                if not np.all(np.isfinite(cmd)):
+                    raise ValueError(f"normal_force callable returned non-finite values {cmd}")
+            v_target = vfun(t0 + out_dt)
+            u[M.U_NORMAL_CMD0 : M.U_NORMAL_CMD0 + 4] = cmd
+            u[M.U_ACCEL] = (v_target - x[L.SPEED]) / out_dt
+            if exponential:
+                status, done, _ = advance_etdrk4(
+                    x, *common, dt, steps_per_out, y_limit, ws, wheel[k : k + 1], wss[k : k + 1],
+                    bodies[k : k + 1], M.NO_DRIVE, M.NO_STATES,
+                )  # fmt: skip
+                sim.t += done * dt
+            else:
+                status, _ = sim.advance(steps_per_out)
+            if status != 0:
+                message = sim.failure_message(status)
+                status_name = "unstable" if status == 1 else "derailed"
+                if raise_on_failure:
+                    raise SimulationError(message)
+                record(k, fresh=exponential)
+                k_last = k
+                break
             record(k, fresh=exponential)
             k_last = k
-            break
-        record(k, fresh=exponential)
-        k_last = k
-        if bar is not None:
-            bar.update(1)
-        if stop_when is not None and stop_when(sim.t, x):
-            break
+            if bar is not None:
+                bar.update(1)
+            if stop_when is not None and stop_when(sim.t, x):
+                break
     if bar is not None:
         bar.close()
     n = k_last + 1
