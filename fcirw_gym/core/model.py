@@ -1040,6 +1040,11 @@ WS_DTYPES = (np.float64, np.int64, np.bool_)
 (_O_HDR, _O_HELD, _O_HELD_LAT, _O_T, _O_TI, _O_DIAG, _O_BLK, _O_A, _O_AI, _O_INERTIA, _O_ON_L,
  _O_ON_R, _O_NCL, _O_AT, _O_STAGES, _O_WO, _O_SO, _O_BO, _O_ROWS, _O_SS, _O_CROW, _O_GEN, _O_TR,
  _O_S, _O_Q, _O_LAM, _O_MSQ, _O_W) = (WS_OFFSETS[n] for n, _ in WS_FLOAT_PARTS)  # fmt: skip
+# The stage rows by their offsets in the float array (the stage formulas address them from the
+# one array; _etd_half): "stages" holds k1..k4, xa, xb, xc and the step's start xp; "tr" the
+# blocks' zB, zaB, zbB, zcB, then their k1B..k4B.
+_O_K1, _O_XA, _O_XB, _O_XC, _O_XP = (_O_STAGES + r * N_STATE for r in (0, 4, 5, 6, 7))
+_O_ZB, _O_ZAB, _O_ZBB, _O_ZCB, _O_K1B = (_O_TR + 16 * r for r in range(5))
 
 
 def new_workspace(n_cars: int | None = None) -> tuple[np.ndarray, ...]:
@@ -1274,32 +1279,54 @@ def _after_step(x, x_prev, y_limit):
     return 0
 
 
+# ETDRK4's stage formulas, on n slots at a time: the state's (n = N_STATE) or the blocks'
+# modal coordinates (n = 16). Every operand is a row of the workspace's float array sc at a
+# compile-time offset: the weights' rows c, E, E2, PH, W1, W2, W3 from o_coef (stride n), the
+# stage derivatives k1..k4 from o_k1 (stride n), the stage states by their own offsets (for
+# the state, its step's start "xp" stands for x, which it equals until the final update).
+# One base pointer instead of a view per operand: in the large advance_etdrk4 the vectorised
+# loops otherwise reload ~9 spilled pointers per iteration (perf).
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
-def _etd_half(out, z, k, zs, c, E2, PH, h):
-    """ETDRK4's stages a (zs = z) and b (zs = za): out = E2 z + (h/2) phi1 (k - c zs), where
-    k - c zs is the explicit part N = f - c z at the stage's state."""
-    for j in range(out.shape[0]):
-        out[j] = E2[j] * z[j] + 0.5 * h * PH[j] * (k[j] - c[j] * zs[j])
+def _etd_half(sc, n, o_coef, o_out, o_z, o_zs, o_k, h):
+    """ETDRK4's stages a (zs = z, k = k1) and b (zs = za, k = k2): out = E2 z + (h/2) phi1
+    (k - c zs), where k - c zs is the explicit part N = f - c z at the stage's state."""
+    o_e2 = o_coef + 2 * n
+    o_ph = o_coef + 3 * n
+    for j in range(n):
+        sc[o_out + j] = sc[o_e2 + j] * sc[o_z + j] + 0.5 * h * sc[o_ph + j] * (
+            sc[o_k + j] - sc[o_coef + j] * sc[o_zs + j]
+        )
 
 
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
-def _etd_third(out, z, za, zb, k1, k3, c, E2, PH, h):
+def _etd_third(sc, n, o_coef, o_out, o_z, o_za, o_zb, o_k1, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
-    for j in range(out.shape[0]):
-        n1 = k1[j] - c[j] * z[j]
-        n3 = k3[j] - c[j] * zb[j]
-        out[j] = E2[j] * za[j] + 0.5 * h * PH[j] * (2.0 * n3 - n1)
+    o_e2 = o_coef + 2 * n
+    o_ph = o_coef + 3 * n
+    o_k3 = o_k1 + 2 * n
+    for j in range(n):
+        n1 = sc[o_k1 + j] - sc[o_coef + j] * sc[o_z + j]
+        n3 = sc[o_k3 + j] - sc[o_coef + j] * sc[o_zb + j]
+        sc[o_out + j] = sc[o_e2 + j] * sc[o_za + j] + 0.5 * h * sc[o_ph + j] * (2.0 * n3 - n1)
 
 
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
-def _etd_final(z, za, zb, zc, k1, k2, k3, k4, c, E, W1, W2, W3, h):
-    """ETDRK4's update in place: z <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4)."""
-    for j in range(z.shape[0]):
-        n1 = k1[j] - c[j] * z[j]
-        n2 = k2[j] - c[j] * za[j]
-        n3 = k3[j] - c[j] * zb[j]
-        n4 = k4[j] - c[j] * zc[j]
-        z[j] = E[j] * z[j] + h * (W1[j] * n1 + W2[j] * (n2 + n3) + W3[j] * n4)
+def _etd_final(out, o_out, sc, n, o_coef, o_z, o_za, o_zb, o_zc, o_k1, h):
+    """ETDRK4's update: out[o_out:] <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4) (in place when
+    out is sc and o_out is o_z)."""
+    o_e = o_coef + n
+    o_w1 = o_coef + 4 * n
+    o_w2 = o_coef + 5 * n
+    o_w3 = o_coef + 6 * n
+    for j in range(n):
+        c = sc[o_coef + j]
+        n1 = sc[o_k1 + j] - c * sc[o_z + j]
+        n2 = sc[o_k1 + n + j] - c * sc[o_za + j]
+        n3 = sc[o_k1 + 2 * n + j] - c * sc[o_zb + j]
+        n4 = sc[o_k1 + 3 * n + j] - c * sc[o_zc + j]
+        out[o_out + j] = sc[o_e + j] * sc[o_z + j] + h * (
+            sc[o_w1 + j] * n1 + sc[o_w2 + j] * (n2 + n3) + sc[o_w3 + j] * n4
+        )
 
 
 @njit(cache=True)
@@ -1528,26 +1555,26 @@ def advance_etdrk4(
             _modal(k1, T, k1B)
             # ETDRK4's stages, on the x slots (contiguous, vectorised; the block slots are
             # overwritten by _unmodal) and on the blocks' modal coordinates alike.
-            _etd_half(xa, x, k1, x, c, E2, PH, h)
-            _etd_half(zaB, zB, k1B, zB, cb, E2B, PHB, h)
+            _etd_half(sc, N_STATE, _O_DIAG, _O_XA, _O_XP, _O_XP, _O_K1, h)
+            _etd_half(sc, 16, _O_BLK, _O_ZAB, _O_ZB, _O_ZB, _O_K1B, h)
             _unmodal(zaB, xa, Ti, rigid)
             rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
                 gen, wc)  # fmt: skip
             _modal(k2, T, k2B)
-            _etd_half(xb, x, k2, xa, c, E2, PH, h)
-            _etd_half(zbB, zB, k2B, zaB, cb, E2B, PHB, h)
+            _etd_half(sc, N_STATE, _O_DIAG, _O_XB, _O_XP, _O_XA, _O_K1 + N_STATE, h)
+            _etd_half(sc, 16, _O_BLK, _O_ZBB, _O_ZB, _O_ZAB, _O_K1B + 16, h)
             _unmodal(zbB, xb, Ti, rigid)
             rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
                 gen, wc)  # fmt: skip
             _modal(k3, T, k3B)
-            _etd_third(xc, x, xa, xb, k1, k3, c, E2, PH, h)
-            _etd_third(zcB, zB, zaB, zbB, k1B, k3B, cb, E2B, PHB, h)
+            _etd_third(sc, N_STATE, _O_DIAG, _O_XC, _O_XP, _O_XA, _O_XB, _O_K1, h)
+            _etd_third(sc, 16, _O_BLK, _O_ZCB, _O_ZB, _O_ZAB, _O_ZBB, _O_K1B, h)
             _unmodal(zcB, xc, Ti, rigid)
             rhs(xc, u, P, ctab, cy0, cdy, trk, ts0, tds, k4, wo, so, bo, nout, rows, ss, crow,
                 gen, wc)  # fmt: skip
             _modal(k4, T, k4B)
-            _etd_final(x, xa, xb, xc, k1, k2, k3, k4, c, E, W1, W2, W3, h)
-            _etd_final(zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B, cb, EB, W1B, W2B, W3B, h)
+            _etd_final(x, 0, sc, N_STATE, _O_DIAG, _O_XP, _O_XA, _O_XB, _O_XC, _O_K1, h)
+            _etd_final(sc, _O_ZB, sc, 16, _O_BLK, _O_ZB, _O_ZAB, _O_ZBB, _O_ZCB, _O_K1B, h)
             _unmodal(zB, x, Ti, rigid)
             st = _after_step(x, x_prev, y_limit)
             if st != 0:
