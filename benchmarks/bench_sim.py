@@ -397,6 +397,41 @@ def finite_or_none(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
+def interval_loop(duration: float = 5.0, rounds: int = 7) -> dict[str, Any]:
+    """simulate()'s intervals run by the kernel (its default path) against one kernel call per
+    interval (the path a stop_when callable takes; here one that never stops), interleaved in
+    one process: the headline case (S1002, Polach, FCIRW, 2 ms, 10 ms outputs). Wall us per
+    step (medians), their ratio, and whether both give the same records bit for bit."""
+    from fcirw_gym.sim.runner import simulate
+
+    veh = _vehicle("s1002", "polach", "fcirw")
+    trk = _track()
+    kw = {"dt": 2e-3}
+
+    def never(_t: float, _x: np.ndarray) -> bool:
+        return False
+
+    simulate(veh, trk, SIM_SPEED, 0.1, **kw)  # compile both paths
+    simulate(veh, trk, SIM_SPEED, 0.1, stop_when=never, **kw)
+    times: dict[str, list[float]] = {"kernel": [], "per_interval": []}
+    runs = {}
+    for _ in range(rounds):
+        for name, extra in (("kernel", {}), ("per_interval", {"stop_when": never})):
+            t = time.perf_counter()
+            runs[name] = simulate(veh, trk, SIM_SPEED, duration, **kw, **extra)
+            times[name].append(time.perf_counter() - t)
+    n = round(duration / kw["dt"])
+    med = {k: float(np.median(v)) / n * 1e6 for k, v in times.items()}
+    return {
+        "us_per_step": med,
+        "speedup": med["per_interval"] / med["kernel"],
+        "same_records": bool(
+            np.array_equal(runs["kernel"].state, runs["per_interval"].state)
+            and np.array_equal(runs["kernel"].wheel, runs["per_interval"].wheel)
+        ),
+    }
+
+
 def step_accuracy(
     profile: str = "s1002", law: str = "polach",
     speeds=(16.7, 22.2, 27.8, 33.3, 44.4, 55.6, 69.4, 83.3, 97.2),
