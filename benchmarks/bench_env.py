@@ -270,20 +270,27 @@ def step_accuracy(
 
 
 def hunting_spread(
-    dts=(2.5e-4, 1e-3, 1.0 / 600.0, 2e-3), n_speeds: int = 10, spread_kmh: float = 0.15
+    dts=(2.5e-4, 1e-3, 1.0 / 600.0, 2e-3),
+    n_speeds: int = 10,
+    spread_kmh: float = 0.15,
+    scenario: str = "straight_hunting",
+    center_kmh: float = 300.0,
 ) -> dict[str, Any]:
-    """The straight_hunting case's sensitivity (docs/performance.md): its limit cycle moves
-    its episode metrics by several % for a 0.01 % change of speed, more than a step change
-    does. Per dt, the mean and relative std (%) of (wear, rms_y, return, yq_max) over n_speeds
-    speeds evenly in 300 +- spread_kmh km/h, and each mean's difference from the first dt's
-    (the converged reference) in % with its standard error. About a minute."""
+    """A case's sensitivity to speed against its sensitivity to the step (docs/performance.md):
+    straight_hunting's limit cycle moves its episode metrics by several % for a 0.01 % change
+    of speed, more than a step change does. Per dt, the mean and relative std (%) of (wear,
+    rms_y, return, yq_max) over n_speeds speeds evenly in center_kmh +- spread_kmh km/h, and
+    each mean's difference from the first dt's (the converged reference) in % with its
+    standard error. About a minute. (The eighth round's check of the curve's peak Y/Q:
+    dts=(2.5e-4, 1 / 600, 2e-3), n_speeds=6, spread_kmh=0.03, scenario="paper_curving",
+    center_kmh=290.0.)"""
     from tqdm import tqdm
 
-    speeds = np.linspace(300.0 - spread_kmh, 300.0 + spread_kmh, n_speeds)
+    speeds = np.linspace(center_kmh - spread_kmh, center_kmh + spread_kmh, n_speeds)
     runs = {}
-    for dt in tqdm(dts, desc="hunting spread"):
+    for dt in tqdm(dts, desc=f"{scenario} spread"):
         runs[dt] = np.array(
-            [_episode("straight_hunting", None, 0, "passive", dt, speed_kmh=v)[1] for v in speeds]
+            [_episode(scenario, None, 0, "passive", dt, speed_kmh=v)[1] for v in speeds]
         )
     ref = runs[dts[0]]
     out: dict[str, Any] = {"speeds_kmh": speeds.tolist(), "metrics": ["wear", "rms_y", "return",
