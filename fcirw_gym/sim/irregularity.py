@@ -310,6 +310,12 @@ def _two_sums(pts, omega, first, second):
     return a, box["result"]
 
 
+@njit(cache=True, inline="always")
+def _rotate(re, im, c, s):
+    """The phasor re + i im turned by the angle whose cosine and sine are c, s."""
+    return re * c - im * s, re * s + im * c
+
+
 # reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster: a random scenario's
 # reset is mostly this sum); the results move at the 1e-12 level of the rotation's own
 # round-off. No nnan / ninf: NaN and inf keep their IEEE meaning.
@@ -372,20 +378,16 @@ def _harmonic_sum(s, omega, amp, phase):
                 q0 = im[k]
                 a0 += a * r0
                 d0 -= w * q0
-                r1 = r0 * c - q0 * sn
-                q1 = r0 * sn + q0 * c
+                r1, q1 = _rotate(r0, q0, c, sn)
                 a1 += a * r1
                 d1 -= w * q1
-                r2 = r1 * c - q1 * sn
-                q2 = r1 * sn + q1 * c
+                r2, q2 = _rotate(r1, q1, c, sn)
                 a2 += a * r2
                 d2 -= w * q2
-                r3 = r2 * c - q2 * sn
-                q3 = r2 * sn + q2 * c
+                r3, q3 = _rotate(r2, q2, c, sn)
                 a3 += a * r3
                 d3 -= w * q3
-                re[k] = r3 * c - q3 * sn
-                im[k] = r3 * sn + q3 * c
+                re[k], im[k] = _rotate(r3, q3, c, sn)
             value[i] = a0
             value[i + 1] = a1
             value[i + 2] = a2
@@ -401,9 +403,7 @@ def _harmonic_sum(s, omega, amp, phase):
             for k in range(m):
                 acc += amp[k] * re[k]
                 dacc -= aw[k] * im[k]
-                r = re[k] * cr[k] - im[k] * sr[k]
-                im[k] = re[k] * sr[k] + im[k] * cr[k]
-                re[k] = r
+                re[k], im[k] = _rotate(re[k], im[k], cr[k], sr[k])
             value[i] = acc
             rate[i] = dacc
             i += 1
