@@ -196,3 +196,33 @@ def test_fcirw_stick_in_the_linear_part_allows_2_ms(irregular_track, speed_kmh):
     run = simulate(veh, irregular_track, v, dur, dt=2e-3)
     yr, y = ref.wheelset_series("y_rel"), run.wheelset_series("y_rel")
     assert np.max(np.abs(y - yr)) <= 0.01 * np.max(np.abs(yr))
+
+
+def test_advance_etdrk4_refuses_misshapen_interval_arrays(irregular_track):
+    """advance_etdrk4 indexes its interval arrays without bounds checks: outputs, drive and
+    states of the wrong shape are refused with a ValueError naming them, nothing is stepped."""
+    from fcirw_gym.sim.runner import Simulation
+
+    veh = _vehicle("fcirw")
+    sim = Simulation(veh, irregular_track, 30.0, dt=1e-3)
+    tab = veh.table
+    args = (sim.u, sim.params, tab.values, tab.y_min, tab.dy, sim._trk, irregular_track.s0,
+            irregular_track.ds, 1e-3, 5, veh.y_limit, M.new_workspace())  # fmt: skip
+
+    def outs(n):
+        return (np.zeros((n, 8, L.N_WHEEL_OUT)), np.zeros((n, 4, L.N_WS_OUT)),
+                np.zeros((n, 3, L.N_BODY_OUT)))  # fmt: skip
+
+    bad = {
+        "wheel_out": (*outs(2)[:1], *outs(3)[1:], M.NO_DRIVE, M.NO_STATES),
+        "drive": (*outs(3), np.zeros((2, 5)), M.NO_STATES),
+        "states": (*outs(3), M.NO_DRIVE, np.zeros((4, L.N_STATE))),
+    }
+    for name, tail in bad.items():
+        x = sim.x.copy()
+        with pytest.raises(ValueError, match=name):
+            M.advance_etdrk4(x, *args, *tail)
+        assert np.array_equal(x, sim.x)
+    x = sim.x.copy()
+    assert M.advance_etdrk4(x, *args, *outs(3), np.zeros((3, 5)) + [0, 0, 0, 0, 30.0],
+                            np.zeros((3, L.N_STATE)))[1:] == (15, 3)  # fmt: skip

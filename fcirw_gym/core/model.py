@@ -1510,6 +1510,18 @@ def advance_etdrk4(
         n_cl[m] = int(n_cl_f[m])
     ss[0] = np.nan  # rhs's track rows: this call's track may not be the last call's
     n_int = wheel_out.shape[0]
+    # The kernel indexes these without bounds checks: their shapes are checked here.
+    if (wheel_out.shape[1] != 8 or wheel_out.shape[2] != N_WHEEL_OUT or ws_out.shape[0] != n_int
+            or ws_out.shape[1] != 4 or ws_out.shape[2] != N_WS_OUT or body_out.shape[0] != n_int
+            or body_out.shape[1] != 3 or body_out.shape[2] != N_BODY_OUT):  # fmt: skip
+        raise ValueError(
+            "advance_etdrk4: wheel_out, ws_out, body_out must be (n_intervals, 8, N_WHEEL_OUT), "
+            "(n_intervals, 4, N_WS_OUT), (n_intervals, 3, N_BODY_OUT)"
+        )
+    if (drive.shape[0] != 0 and drive.shape[0] != n_int) or drive.shape[1] != 5:
+        raise ValueError("advance_etdrk4: drive must be (0, 5) or (n_intervals, 5)")
+    if (states.shape[0] != 0 and states.shape[0] != n_int) or states.shape[1] != N_STATE:
+        raise ValueError("advance_etdrk4: states must be (0, N_STATE) or (n_intervals, N_STATE)")
     total = 0
     intervals = 0
     status = 0
