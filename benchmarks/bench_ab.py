@@ -31,18 +31,19 @@ REPO = Path(__file__).resolve().parent.parent
 WORKTREE = "worktree"  # a revision name meaning the files as they are on disk
 
 
+def _source(rev: str, path: str) -> str:
+    """The text of the repository file path at revision rev (WORKTREE: as on disk)."""
+    if rev == WORKTREE:
+        return (REPO / path).read_text()
+    return subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout
+
+
 def _module(rev: str, tag: str, folder: Path):
     """The revision's model.py (importing its own creep.py) as module model_<tag>."""
-
-    def show(path: str) -> str:
-        if rev == WORKTREE:
-            return (REPO / path).read_text()
-        return subprocess.run(
-            ["git", "show", f"{rev}:{path}"], cwd=REPO, capture_output=True, text=True, check=True
-        ).stdout
-
-    creep = show("fcirw_gym/contact/creep.py")
-    model = show("fcirw_gym/core/model.py").replace(
+    creep = _source(rev, "fcirw_gym/contact/creep.py")
+    model = _source(rev, "fcirw_gym/core/model.py").replace(
         "from fcirw_gym.contact.creep import", f"from creep_{tag} import"
     )
     (folder / f"creep_{tag}.py").write_text(creep)
@@ -52,13 +53,7 @@ def _module(rev: str, tag: str, folder: Path):
 
 def _irregularity_module(rev: str, tag: str, folder: Path):
     """The revision's sim/irregularity.py as module irregularity_<tag>."""
-    if rev == WORKTREE:
-        src = (REPO / "fcirw_gym/sim/irregularity.py").read_text()
-    else:
-        src = subprocess.run(
-            ["git", "show", f"{rev}:fcirw_gym/sim/irregularity.py"],
-            cwd=REPO, capture_output=True, text=True, check=True,
-        ).stdout  # fmt: skip
+    src = _source(rev, "fcirw_gym/sim/irregularity.py")
     (folder / f"irregularity_{tag}.py").write_text(src)
     return importlib.import_module(f"irregularity_{tag}")
 

@@ -863,9 +863,9 @@ def _no_linear_part(tab):
     zero: _etd_weights(0), i.e. classic RK4's weights."""
     w = _etd_weights(0.0)
     for j in range(tab.shape[1]):
-        tab[0, j] = 0.0
+        tab[_ROW_C, j] = 0.0
         for r in range(6):
-            tab[1 + r, j] = w[r]
+            tab[_ROW_E + r, j] = w[r]
 
 
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False)
@@ -1040,11 +1040,13 @@ WS_DTYPES = (np.float64, np.int64, np.bool_)
 (_O_HDR, _O_HELD, _O_HELD_LAT, _O_T, _O_TI, _O_DIAG, _O_BLK, _O_A, _O_AI, _O_INERTIA, _O_ON_L,
  _O_ON_R, _O_NCL, _O_AT, _O_STAGES, _O_WO, _O_SO, _O_BO, _O_ROWS, _O_SS, _O_CROW, _O_GEN, _O_TR,
  _O_S, _O_Q, _O_LAM, _O_MSQ, _O_W) = (WS_OFFSETS[n] for n, _ in WS_FLOAT_PARTS)  # fmt: skip
-# The stage rows by their offsets in the float array (the stage formulas address them from the
-# one array; _etd_half): "stages" holds k1..k4, xa, xb, xc and the step's start xp; "tr" the
-# blocks' zB, zaB, zbB, zcB, then their k1B..k4B.
-_O_K1, _O_XA, _O_XB, _O_XC, _O_XP = (_O_STAGES + r * N_STATE for r in (0, 4, 5, 6, 7))
-_O_ZB, _O_ZAB, _O_ZBB, _O_ZCB, _O_K1B = (_O_TR + 16 * r for r in range(5))
+# The rows of a weight table ("diag", "blk"; _no_linear_part, _etd_weights' order after c).
+_ROW_C, _ROW_E, _ROW_E2, _ROW_PH, _ROW_W1, _ROW_W2, _ROW_W3 = range(7)
+# The stage rows by their offsets in the float array (advance_etdrk4 carves its views from
+# them, and the stage formulas address them from the one array; _etd_half): "stages" holds
+# k1..k4, xa, xb, xc and the step's start xp; "tr" the blocks' zB, zaB, zbB, zcB, k1B..k4B.
+_O_K1, _O_K2, _O_K3, _O_K4, _O_XA, _O_XB, _O_XC, _O_XP = (_O_STAGES + r * N_STATE for r in range(8))
+_O_ZB, _O_ZAB, _O_ZBB, _O_ZCB, _O_K1B, _O_K2B, _O_K3B, _O_K4B = (_O_TR + 16 * r for r in range(8))
 
 
 def new_workspace(n_cars: int | None = None) -> tuple[np.ndarray, ...]:
@@ -1281,8 +1283,8 @@ def _after_step(x, x_prev, y_limit):
 
 # ETDRK4's stage formulas, on n slots at a time: the state's (n = N_STATE) or the blocks'
 # modal coordinates (n = 16). Every operand is a row of the workspace's float array sc at a
-# compile-time offset: the weights' rows c, E, E2, PH, W1, W2, W3 from o_coef (stride n), the
-# stage derivatives k1..k4 from o_k1 (stride n), the stage states by their own offsets (for
+# compile-time offset: the weight table's rows (_ROW_*) from o_coef (stride n), the stage
+# derivatives k1..k4 from o_k1 (consecutive, stride n), the stage states by their offsets (for
 # the state, its step's start "xp" stands for x, which it equals until the final update).
 # One base pointer instead of a view per operand: in the large advance_etdrk4 the vectorised
 # loops otherwise reload ~9 spilled pointers per iteration (perf).
@@ -1290,8 +1292,8 @@ def _after_step(x, x_prev, y_limit):
 def _etd_half(sc, n, o_coef, o_out, o_z, o_zs, o_k, h):
     """ETDRK4's stages a (zs = z, k = k1) and b (zs = za, k = k2): out = E2 z + (h/2) phi1
     (k - c zs), where k - c zs is the explicit part N = f - c z at the stage's state."""
-    o_e2 = o_coef + 2 * n
-    o_ph = o_coef + 3 * n
+    o_e2 = o_coef + _ROW_E2 * n
+    o_ph = o_coef + _ROW_PH * n
     for j in range(n):
         sc[o_out + j] = sc[o_e2 + j] * sc[o_z + j] + 0.5 * h * sc[o_ph + j] * (
             sc[o_k + j] - sc[o_coef + j] * sc[o_zs + j]
@@ -1301,8 +1303,8 @@ def _etd_half(sc, n, o_coef, o_out, o_z, o_zs, o_k, h):
 @njit(cache=True, fastmath=FMA_ONLY, error_model="numpy", _nrt=False, inline="always")
 def _etd_third(sc, n, o_coef, o_out, o_z, o_za, o_zb, o_k1, h):
     """ETDRK4's stage c: out = E2 za + (h/2) phi1 (2 N3 - N1)."""
-    o_e2 = o_coef + 2 * n
-    o_ph = o_coef + 3 * n
+    o_e2 = o_coef + _ROW_E2 * n
+    o_ph = o_coef + _ROW_PH * n
     o_k3 = o_k1 + 2 * n
     for j in range(n):
         n1 = sc[o_k1 + j] - sc[o_coef + j] * sc[o_z + j]
@@ -1314,10 +1316,10 @@ def _etd_third(sc, n, o_coef, o_out, o_z, o_za, o_zb, o_k1, h):
 def _etd_final(out, o_out, sc, n, o_coef, o_z, o_za, o_zb, o_zc, o_k1, h):
     """ETDRK4's update: out[o_out:] <- E z + h (f1 N1 + f2 (N2 + N3) + f3 N4) (in place when
     out is sc and o_out is o_z)."""
-    o_e = o_coef + n
-    o_w1 = o_coef + 4 * n
-    o_w2 = o_coef + 5 * n
-    o_w3 = o_coef + 6 * n
+    o_e = o_coef + _ROW_E * n
+    o_w1 = o_coef + _ROW_W1 * n
+    o_w2 = o_coef + _ROW_W2 * n
+    o_w3 = o_coef + _ROW_W3 * n
     for j in range(n):
         c = sc[o_coef + j]
         n1 = sc[o_k1 + j] - c * sc[o_z + j]
@@ -1396,13 +1398,12 @@ def advance_ws(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws)
     if int(P[P_SCHEME]) == SCHEME_ETDRK4:
         # The kernel's outputs at the final state go to the workspace's scratch rows.
         sc = ws[0]
-        wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((8, N_WHEEL_OUT))
-        so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((4, N_WS_OUT))
-        bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((3, N_BODY_OUT))
+        wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((1, 8, N_WHEEL_OUT))
+        so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((1, 4, N_WS_OUT))
+        bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((1, 3, N_BODY_OUT))
         status, done, _ = advance_etdrk4(
-            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws,
-            wo.reshape((1, 8, N_WHEEL_OUT)), so.reshape((1, 4, N_WS_OUT)),
-            bo.reshape((1, 3, N_BODY_OUT)), NO_DRIVE, NO_STATES,
+            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wo, so, bo,
+            NO_DRIVE, NO_STATES,
         )  # fmt: skip
         return status, done
     return advance_rk4(x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit)
@@ -1465,12 +1466,15 @@ def advance_etdrk4(
     on_l = sc[_O_ON_L : _O_ON_L + 2 * N_MODES].reshape((N_MODES, 2))
     on_r = sc[_O_ON_R : _O_ON_R + 2 * N_MODES].reshape((N_MODES, 2))
     n_cl_f = sc[_O_NCL : _O_NCL + N_MODES]
-    c, E, E2, PH, W1, W2, W3 = diag[0], diag[1], diag[2], diag[3], diag[4], diag[5], diag[6]
-    cb, EB, E2B, PHB, W1B, W2B, W3B = blk[0], blk[1], blk[2], blk[3], blk[4], blk[5], blk[6]
+    c, E, E2, PH = diag[_ROW_C], diag[_ROW_E], diag[_ROW_E2], diag[_ROW_PH]
+    W1, W2, W3 = diag[_ROW_W1], diag[_ROW_W2], diag[_ROW_W3]
+    cb, EB, E2B, PHB = blk[_ROW_C], blk[_ROW_E], blk[_ROW_E2], blk[_ROW_PH]
+    W1B, W2B, W3B = blk[_ROW_W1], blk[_ROW_W2], blk[_ROW_W3]
     # N_STATE, not n: compile-time offsets let LLVM see that the stage rows do not overlap.
-    stages = sc[_O_STAGES : _O_STAGES + 8 * N_STATE].reshape((8, N_STATE))
-    k1, k2, k3, k4 = stages[0], stages[1], stages[2], stages[3]
-    xa, xb, xc, x_prev = stages[4], stages[5], stages[6], stages[7]
+    k1, k2 = sc[_O_K1 : _O_K1 + N_STATE], sc[_O_K2 : _O_K2 + N_STATE]
+    k3, k4 = sc[_O_K3 : _O_K3 + N_STATE], sc[_O_K4 : _O_K4 + N_STATE]
+    xa, xb = sc[_O_XA : _O_XA + N_STATE], sc[_O_XB : _O_XB + N_STATE]
+    xc, x_prev = sc[_O_XC : _O_XC + N_STATE], sc[_O_XP : _O_XP + N_STATE]
     wo = sc[_O_WO : _O_WO + 8 * N_WHEEL_OUT].reshape((8, N_WHEEL_OUT))
     so = sc[_O_SO : _O_SO + 4 * N_WS_OUT].reshape((4, N_WS_OUT))
     bo = sc[_O_BO : _O_BO + 3 * N_BODY_OUT].reshape((3, N_BODY_OUT))
@@ -1479,8 +1483,10 @@ def advance_etdrk4(
     crow = sc[_O_CROW : _O_CROW + N_COLUMNS]
     gen = sc[_O_GEN : _O_GEN + GEN_SIZE]
     wc = wheel_scratch(gen)
-    tr = sc[_O_TR : _O_TR + 128].reshape((8, 16))
-    zB, zaB, zbB, zcB, k1B, k2B, k3B, k4B = tr[0], tr[1], tr[2], tr[3], tr[4], tr[5], tr[6], tr[7]
+    zB, zaB = sc[_O_ZB : _O_ZB + 16], sc[_O_ZAB : _O_ZAB + 16]
+    zbB, zcB = sc[_O_ZBB : _O_ZBB + 16], sc[_O_ZCB : _O_ZCB + 16]
+    k1B, k2B = sc[_O_K1B : _O_K1B + 16], sc[_O_K2B : _O_K2B + 16]
+    k3B, k4B = sc[_O_K3B : _O_K3B + 16], sc[_O_K4B : _O_K4B + 16]
     S = sc[_O_S : _O_S + 9].reshape((3, 3))
     Q = sc[_O_Q : _O_Q + 9].reshape((3, 3))
     lam = sc[_O_LAM : _O_LAM + 3]
@@ -1573,8 +1579,8 @@ def advance_etdrk4(
             rhs(xa, u, P, ctab, cy0, cdy, trk, ts0, tds, k2, wo, so, bo, nout, rows, ss, crow,
                 gen, wc)  # fmt: skip
             _modal(k2, T, k2B)
-            _etd_half(sc, N_STATE, _O_DIAG, _O_XB, _O_XP, _O_XA, _O_K1 + N_STATE, h)
-            _etd_half(sc, 16, _O_BLK, _O_ZBB, _O_ZB, _O_ZAB, _O_K1B + 16, h)
+            _etd_half(sc, N_STATE, _O_DIAG, _O_XB, _O_XP, _O_XA, _O_K2, h)
+            _etd_half(sc, 16, _O_BLK, _O_ZBB, _O_ZB, _O_ZAB, _O_K2B, h)
             _unmodal(zbB, xb, Ti, rigid)
             rhs(xb, u, P, ctab, cy0, cdy, trk, ts0, tds, k3, wo, so, bo, nout, rows, ss, crow,
                 gen, wc)  # fmt: skip

@@ -385,11 +385,11 @@ def simulate(
         # them (~1.2x on a 2 ms run; docs/performance.md). The same steps, inputs and times as
         # the loop below, bit for bit.
         drive = np.empty((n_out, 5))
+        drive[:, :4] = schedule if schedule is not None else cmd
         t = sim.t
         for k in range(1, n_out + 1):
-            drive[k - 1, :4] = schedule[k - 1] if schedule is not None else cmd
             drive[k - 1, 4] = vfun(t + out_dt)
-            t += steps_per_out * dt
+            t += steps_per_out * dt  # the same sums as sim.t += done * dt below
             ts[k] = t
         chunk = n_out if bar is None else max(1, -(-n_out // 100))
         k = 1
