@@ -203,14 +203,32 @@ def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, float]:
     return out
 
 
-def ppo(num_envs: int = 64, n_steps: int = 32, rollouts: int = 3) -> dict[str, Any]:
-    """SB3 PPO training steps per second on the native vector env (MlpPolicy, CPU)."""
+def ppo(
+    num_envs: int = 64, n_steps: int = 32, rollouts: int = 3, torch_threads: int | None = 1
+) -> dict[str, Any]:
+    """SB3 PPO training steps per second on the native vector env (MlpPolicy, CPU).
+
+    torch_threads: torch's intra-op threads for the run, 1 as agents/training.py sets it (the
+    environment's physics threads use the other cores); None leaves torch's default."""
     try:
+        import torch
         from stable_baselines3 import PPO
 
         from fcirw_gym.env.sb3 import make_sb3_vec_env
     except Exception as e:  # noqa: BLE001
         return {"available": False, "reason": f"not available: {e}"}
+    before = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    try:
+        return _ppo(PPO, make_sb3_vec_env, num_envs, n_steps, rollouts) | {
+            "torch_threads": torch.get_num_threads()
+        }
+    finally:
+        torch.set_num_threads(before)
+
+
+def _ppo(PPO, make_sb3_vec_env, num_envs, n_steps, rollouts) -> dict[str, Any]:
     venv = make_sb3_vec_env(num_envs=num_envs)
     model = PPO(
         "MlpPolicy", venv, n_steps=n_steps, batch_size=min(512, num_envs * n_steps),

@@ -218,7 +218,8 @@ def table(r: dict[str, Any]) -> str:
         if p.get("available"):
             lines.append(
                 f"\nSB3 PPO (MlpPolicy, CPU) on {p['num_envs']} cars, n_steps {p['n_steps']}, "
-                f"{p['n_epochs']} epochs: {p['steps_per_s']:,.0f} training steps/s."
+                f"{p['n_epochs']} epochs, torch on {p.get('torch_threads', '?')} thread(s): "
+                f"{p['steps_per_s']:,.0f} training steps/s."
             )
         else:
             lines.append(f"\nSB3 PPO: {p.get('reason')}")

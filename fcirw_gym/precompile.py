@@ -100,12 +100,14 @@ def _stepping_kernels() -> None:
 
 
 def _batch_kernel() -> None:
-    """The vector env's advance_many, compiled by a call on two cars it skips (status != 0)."""
+    """The vector env's batch kernel (core.batch.advance_chunks), compiled by a call on two
+    cars it skips (status != 0), and the hand-off functions its threads use (core.sync)."""
     import numpy as np
 
     from fcirw_gym.contact.table import N_COLUMNS
     from fcirw_gym.core import layout as L
     from fcirw_gym.core import model as M
+    from fcirw_gym.core import sync as S
     from fcirw_gym.core.batch import advance_many
 
     B = 2
@@ -117,6 +119,12 @@ def _batch_kernel() -> None:
         f, i, i.copy(), np.zeros((B, 8, L.N_WHEEL_OUT)), np.zeros((B, 4, L.N_WS_OUT)),
         np.zeros((B, 3, L.N_BODY_OUT)), M.new_workspace(B),
     )  # fmt: skip
+    ctl = S.new_control()
+    S.spin(ctl, 1)
+    S.wait_done(ctl, 0, 1)
+    S.close_claims(ctl, 0, 0)
+    S.set_flag(ctl, S.STOP)
+    S.load(ctl, S.STOP)
 
 
 def _env() -> None:

@@ -1,4 +1,4 @@
-"""The vector environment's physics backend (core.batch.advance_many in a thread pool).
+"""The vector environment's physics backend (core.batch.advance_chunks shared by threads).
 
 It must give, bit for bit, what model.advance_ws (with each car's workspace kept between calls)
 + model.outputs per car give, however the batch is split into chunks, and its on-disk cache
@@ -123,7 +123,7 @@ def test_advance_many_first_call_equals_advance_and_outputs(track):
 def test_cache_key_follows_the_compiled_sources(tmp_path):
     # numba keys a cached function by its own file only; the closure carries the hash of the
     # core's and the contact library's sources into the key (see core/batch.py).
-    cells = [c.cell_contents for c in batch.advance_many.py_func.__closure__]
+    cells = [c.cell_contents for c in batch.advance_chunks.py_func.__closure__]
     assert cells == [batch.STAMP]
     for d in ("core", "contact"):
         (tmp_path / d).mkdir()
@@ -149,11 +149,18 @@ def test_vector_env_threads_equal_one_thread(monkeypatch):
 
     one, o1 = run(1)
     assert one._threads == 1
-    for threads in (2, 8):
+    # 2 threads: the worker polls between batches (env._crew); without polling; 8: more
+    # threads than this machine's CPUs (no polling either).
+    for threads, spin in ((2, None), (2, "0"), (8, None)):
+        if spin is None:
+            monkeypatch.delenv("FCIRW_SPIN_US", raising=False)
+        else:
+            monkeypatch.setenv("FCIRW_SPIN_US", spin)
         many, o = run(threads)
         assert many._threads == min(B, threads) and many._chunk_bounds == list(range(B + 1))
         assert np.array_equal(o1, o)
         assert np.array_equal(one.X, many.X)
+        many.close()
 
 
 @settings(max_examples=200, deadline=None)

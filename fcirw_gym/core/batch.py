@@ -1,19 +1,22 @@
-"""Batched physics for the vector environment: serial, GIL-free chunks of cars.
+"""Batched physics for the vector environment: GIL-free chunks of cars, shared by threads.
 
-:func:`advance_many` advances cars ``lo..hi-1`` of a batch and records their outputs: per car
-``model.advance_etdrk4`` (the exponential scheme: the vehicles' default and the only one the
-environments run; it also fills the outputs at the final state) with the car's own integrator
-workspace (kept between calls, as ``sim.runner.Simulation`` keeps its own). It replaced a numba
-``parallel=True`` kernel: the caller runs contiguous chunks of the batch in its own threads
-(``fcirw_gym.env.vector_env``), and a serial kernel compiles in a fraction of the time of a
-parfor one (no gufunc, no threading layer) and needs no idle worker threads between calls
-(docs/performance.md).
+:func:`advance_chunks` advances the cars of a batch chunk by chunk and records their outputs:
+per car ``model.advance_etdrk4`` (the exponential scheme: the vehicles' default and the only one
+the environments run; it also fills the outputs at the final state) with the car's own
+integrator workspace (kept between calls, as ``sim.runner.Simulation`` keeps its own). The
+threads of ``fcirw_gym.env.vector_env`` call it together on one control block
+(``core.sync``): each takes whole chunks until none is left, and a worker then polls for the
+next batch for a while instead of sleeping, so that it starts the next batch at once (a worker
+woken by the kernel started ~0.5 ms late on this project's virtual machine). It replaced a
+numba ``parallel=True`` kernel, and later a thread pool calling a plain chunk kernel: a serial
+kernel compiles in a fraction of the time of a parfor one (no gufunc, no threading layer)
+(docs/performance.md). :func:`advance_many` runs one range of cars in the calling thread.
 
 The on-disk numba cache of a function is invalidated only by edits of its own source file, but
-the cached machine code of :func:`advance_many` contains ``model.advance_etdrk4`` and everything it
-calls. The kernel is therefore built as a closure over a hash of the sources it is compiled
-from: numba puts the closure's contents into the cache key, so an edit of the core or the
-contact library compiles it afresh instead of loading a stale copy.
+the cached machine code of :func:`advance_chunks` contains ``model.advance_etdrk4`` and
+everything it calls. The kernel is therefore built as a closure over a hash of the sources it
+is compiled from: numba puts the closure's contents into the cache key, so an edit of the core
+or the contact library compiles it afresh instead of loading a stale copy.
 """
 
 from __future__ import annotations
@@ -25,6 +28,17 @@ import numpy as np
 from numba import njit
 
 from fcirw_gym.core.model import N_STATE, WS_SHAPES, advance_etdrk4
+from fcirw_gym.core.sync import (
+    DONE,
+    STOP,
+    VERSION,
+    claim_chunk,
+    fetch_add,
+    load_acquire,
+    new_control,
+    next_generation,
+    publish,
+)
 
 _PACKAGE = Path(__file__).resolve().parent.parent
 #: Directories whose Python sources the compiled batch kernel depends on (model.advance_etdrk4,
@@ -45,44 +59,76 @@ def source_stamp(package: Path = _PACKAGE) -> str:
 
 def _build(stamp: str):
     @njit(cache=True, nogil=True)
-    def advance_many(
-        lo, hi, X, U, Ps, ctabs, cy0s, cdys, trks, ts0s, tdss, dt, n_steps, y_limits, status,
-        steps, wheel_out, ws_out, body_out, wss,
+    def advance_chunks(
+        ctl, generation, version, spins, bounds, X, U, Ps, ctabs, cy0s, cdys, trks, ts0s, tdss,
+        dt, n_steps, y_limits, status, steps, wheel_out, ws_out, body_out, wss,
     ):  # fmt: skip
-        """Advance cars lo..hi-1 of the batch by n_steps steps of dt [s]; record their outputs.
+        """Take chunks of batch `generation` from control block ctl (``core.sync``) until none
+        is left: chunk k advances cars bounds[k]..bounds[k+1]-1 by n_steps steps of dt [s] and
+        records their outputs. Then, if spins > 0, poll for the next batch up to spins times
+        and serve it too if it runs on the same arrays (ctl's VERSION equals version).
 
-        Arrays: X (B, N_STATE) in place; U (B, N_INPUTS); Ps (B,
-        N_PARAMS); ctabs (B, n_y, N_COLUMNS) on grids from cy0s step cdys [m]; trks (B, n_s,
-        N_TRACK_COLUMNS) from ts0s step tdss [m]; y_limits (B,) [m]; status, steps (B,) int64
-        receive advance()'s (status, steps_done); wheel_out, ws_out, body_out the outputs at
-        the final state; wss the cars' integrator workspaces (``model.new_workspace(B)``: a
-        tuple of arrays with a leading car axis), kept between calls (``model.reset_workspace(
-        wss, c)`` when car c is reset). Cars whose status is nonzero on entry are
-        skipped. Runs without the GIL, so threads can share a batch as long as their [lo, hi)
-        ranges do not overlap.
+        Returns (generation, moved_on): the last batch seen, and whether it is a newer batch
+        this call did not serve (other arrays, or STOP set) - the caller fetches its arrays.
+
+        Arrays: X (B, N_STATE) in place; U (B, N_INPUTS); Ps (B, N_PARAMS); ctabs (B, n_y,
+        N_COLUMNS) on grids from cy0s step cdys [m]; trks (B, n_s, N_TRACK_COLUMNS) from ts0s
+        step tdss [m]; y_limits (B,) [m]; status, steps (B,) int64 receive advance()'s
+        (status, steps_done); wheel_out, ws_out, body_out the outputs at the final state; wss
+        the cars' integrator workspaces (``model.new_workspace(B)``: a tuple of arrays with a
+        leading car axis), kept between calls (``model.reset_workspace(wss, c)`` when car c is
+        reset). Cars whose status is nonzero on entry are skipped. Runs without the GIL; the
+        threads sharing a batch each take whole chunks, so no car is advanced twice.
         """
         stamp  # noqa: B018 - keeps the source hash in the closure, hence in the cache key
         no_drive = np.empty((0, 5))  # advance_etdrk4: u as it is, no state record
         no_states = np.empty((0, N_STATE))
-        for c in range(lo, hi):
-            if status[c] != 0:
-                continue
-            ws = (wss[0][c], wss[1][c], wss[2][c])
-            st, done, _ = advance_etdrk4(
-                X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c], tdss[c], dt,
-                n_steps, y_limits[c], ws, wheel_out[c:c + 1], ws_out[c:c + 1],
-                body_out[c:c + 1], no_drive, no_states,
-            )  # fmt: skip
-            status[c] = st
-            steps[c] = done
+        n_chunks = bounds.size - 1
+        while True:
+            if load_acquire(ctl, VERSION) == version:
+                k = claim_chunk(ctl, generation, n_chunks)
+                while k >= 0:
+                    for c in range(bounds[k], bounds[k + 1]):
+                        if status[c] != 0:
+                            continue
+                        ws = (wss[0][c], wss[1][c], wss[2][c])
+                        st, done, _ = advance_etdrk4(
+                            X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c],
+                            tdss[c], dt, n_steps, y_limits[c], ws, wheel_out[c : c + 1],
+                            ws_out[c : c + 1], body_out[c : c + 1], no_drive, no_states,
+                        )  # fmt: skip
+                        status[c] = st
+                        steps[c] = done
+                    fetch_add(ctl, DONE, 1)
+                    k = claim_chunk(ctl, generation, n_chunks)
+            g = next_generation(ctl, generation, spins)
+            if g == generation:
+                return generation, False
+            if load_acquire(ctl, VERSION) != version or load_acquire(ctl, STOP) != 0:
+                return g, True
+            generation = g
 
-    return advance_many
+    return advance_chunks
 
 
-# advance_many unpacks a car's workspace element by element (numba cannot build the tuple in a
-# loop): it must list every array of the workspace.
-assert len(WS_SHAPES) == 3, "update the per-car workspace tuple in advance_many"
+# advance_chunks unpacks a car's workspace element by element (numba cannot build the tuple in
+# a loop): it must list every array of the workspace.
+assert len(WS_SHAPES) == 3, "update the per-car workspace tuple in advance_chunks"
 
 #: The sources' hash the kernel below is keyed by (taken at import).
 STAMP = source_stamp()
-advance_many = _build(STAMP)
+advance_chunks = _build(STAMP)
+
+
+def advance_many(
+    lo, hi, X, U, Ps, ctabs, cy0s, cdys, trks, ts0s, tdss, dt, n_steps, y_limits, status, steps,
+    wheel_out, ws_out, body_out, wss,
+) -> None:  # fmt: skip
+    """Advance cars lo..hi-1 of the batch in this thread (``advance_chunks``'s arrays, one
+    chunk); the vector environment's path for one thread."""
+    ctl = new_control()
+    publish(ctl, 1, 0)
+    advance_chunks(
+        ctl, 1, 0, 0, np.array([lo, hi], dtype=np.int64), X, U, Ps, ctabs, cy0s, cdys, trks,
+        ts0s, tdss, dt, n_steps, y_limits, status, steps, wheel_out, ws_out, body_out, wss,
+    )  # fmt: skip

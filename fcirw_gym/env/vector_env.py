@@ -1,7 +1,9 @@
-"""FCIRWVectorEnv: B cars stepped as one batch (``core.batch.advance_many``).
+"""FCIRWVectorEnv: B cars stepped as one batch (``core.batch.advance_chunks``).
 
 A native :class:`gymnasium.vector.VectorEnv`: the physics of the cars runs in a few threads that
-share out contiguous chunks of the batch, in compiled code that releases the GIL; observations,
+share out contiguous chunks of the batch, in compiled code that releases the GIL (``env._crew``:
+the worker threads poll for the next batch for up to ``FCIRW_SPIN_US`` microseconds, default
+1000, before they block; ``NUMBA_NUM_THREADS`` sets how many threads); observations,
 rewards and info for the whole batch in one compiled call (``_kernels.post_step``). Car k
 behaves exactly like ``FCIRWEnv`` reset with seed ``seed + k`` (and unseeded resets after it).
 
@@ -14,10 +16,7 @@ and returns the last observation and info in ``info["final_obs"]`` / ``info["fin
 
 from __future__ import annotations
 
-import itertools
 import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
@@ -32,6 +31,7 @@ from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
 from fcirw_gym.core.batch import advance_many
 from fcirw_gym.env import _engine as E
+from fcirw_gym.env._crew import Crew
 from fcirw_gym.env.fcirw_env import failure_message
 
 
@@ -54,38 +54,6 @@ def chunk_bounds(n_cars: int, threads: int) -> list[int]:
         bounds.append(bounds[-1] + size)
         left -= size
     return bounds
-
-
-_POOL: ThreadPoolExecutor | None = None
-_POOL_SIZE = 0
-_POOL_LOCK = threading.Lock()
-
-
-def _pool(workers: int) -> ThreadPoolExecutor:
-    """The process's shared worker threads (created on first use, at least workers of them).
-
-    Shared by every vector environment, so that many environments do not mean many idle
-    threads.
-    """
-    global _POOL, _POOL_SIZE
-    with _POOL_LOCK:
-        if _POOL is None or _POOL_SIZE < workers:
-            # The smaller pool is dropped, not shut down: another environment may be about to
-            # submit to it; its idle threads exit once it is garbage.
-            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fcirw-physics")
-            _POOL_SIZE = workers
-        return _POOL
-
-
-def _forget_pool() -> None:
-    # A forked child inherits the executor but not its threads: work submitted to it would
-    # never run (and the lock may have been held by a thread that is gone).
-    global _POOL, _POOL_SIZE, _POOL_LOCK
-    _POOL, _POOL_SIZE, _POOL_LOCK = None, 0, threading.Lock()
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_pool)
 
 
 class FCIRWVectorEnv(VectorEnv):
@@ -158,6 +126,8 @@ class FCIRWVectorEnv(VectorEnv):
         self._obs = np.zeros((B, self._r.n_obs), dtype=np.float32)
         self._threads = min(B, physics_threads())
         self._chunk_bounds = chunk_bounds(B, self._threads)
+        self._bounds = np.array(self._chunk_bounds, dtype=np.int64)
+        self._crew: Crew | None = None  # the physics worker threads, started on first use
         self._was_reset = False
         self._renderers: list[Any] = []
         self._last_infos: dict[str, Any] = {}
@@ -350,38 +320,28 @@ class FCIRWVectorEnv(VectorEnv):
     def _advance(self) -> None:
         """One control period of physics for every car whose status is 0 (in place).
 
-        The batch is cut into contiguous chunks that this thread and the pool's threads take
-        in turn until none is left: a thread slowed down by other load on the machine takes
-        fewer chunks instead of holding the step up (a fixed split would wait for it)."""
+        The batch is cut into contiguous chunks that this thread and the crew's threads take
+        in turn until none is left (``env._crew``): a thread slowed down by other load on the
+        machine takes fewer chunks instead of holding the step up (a fixed split would wait
+        for it)."""
+        args = self._physics_args()
+        if self._threads == 1:
+            advance_many(0, self.num_envs, *args)
+            return
+        crew = self._crew
+        if crew is None or crew.pid != os.getpid():
+            # First use, or a forked child (which has the crew object but not its threads).
+            crew = self._crew = Crew(self._threads - 1)
+        crew.run(self._bounds, args)
+
+    def _physics_args(self) -> tuple[Any, ...]:
+        """``core.batch.advance_chunks``'s arguments after the chunk bounds (X ... wss)."""
         r = self._r
-        args = (
+        return (
             self.X, self.U, self.Ps, self._ctabs, self._cy0, self._cdy, self._trks, self._ts0,
             self._tds, r.s.dt, r.n_sub, self._ylim, self._status, self._steps, self.wheel_out,
             self.ws_out, self.body_out, self._wss,
         )  # fmt: skip
-        if self._threads == 1:
-            advance_many(0, self.num_envs, *args)
-            return
-        bounds = self._chunk_bounds
-        n_chunks = len(bounds) - 1
-        # next() on a shared count is atomic under the GIL: each chunk is taken exactly once.
-        taken = itertools.count()
-
-        def work() -> None:
-            k = next(taken)
-            while k < n_chunks:
-                advance_many(bounds[k], bounds[k + 1], *args)
-                k = next(taken)
-
-        futures = [_pool(self._threads - 1).submit(work) for _ in range(self._threads - 1)]
-        try:
-            work()
-        finally:
-            # Wait for every thread even if this one raised: the arrays stay in use until then.
-            for f in futures:
-                f.exception()
-        for f in futures:
-            f.result()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode is None:
@@ -402,6 +362,9 @@ class FCIRWVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderers = []
+        if self._crew is not None:
+            self._crew.close()
+            self._crew = None
 
     # ---- conveniences --------------------------------------------------------------------------
     @property
