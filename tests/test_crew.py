@@ -156,3 +156,24 @@ def test_spin_budget_default_and_zero(monkeypatch):
         assert crew.spins == 0
     finally:
         crew.close()
+
+
+def test_a_copied_vector_env_steps_on_its_own(monkeypatch):
+    # Copies and pickles leave the crew (threads) behind and start their own.
+    import pickle
+
+    monkeypatch.setattr(vector_env, "physics_threads", lambda: 2)
+    env = FCIRWVectorEnv(num_envs=4, **KW)
+    env.reset(seed=5)
+    a = np.full((4, 4), 0.2, dtype=np.float32)
+    env.step(a)
+    for clone in (copy.deepcopy(env), pickle.loads(pickle.dumps(env))):
+        x0 = env.X.copy()
+        got = [clone.step(a)[0] for _ in range(3)]
+        assert np.array_equal(env.X, x0) and clone._crew is not env._crew
+        saved = copy.deepcopy(env)
+        want = [env.step(a)[0] for _ in range(3)]
+        assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+        clone.close()
+        env = saved
+    env.close()

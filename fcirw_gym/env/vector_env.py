@@ -334,6 +334,12 @@ class FCIRWVectorEnv(VectorEnv):
             crew = self._crew = Crew(self._threads - 1)
         crew.run(self._bounds, args)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # Threads are not copied or pickled: a copy starts a crew of its own on first use.
+        state = self.__dict__.copy()
+        state["_crew"] = None
+        return state
+
     def _physics_args(self) -> tuple[Any, ...]:
         """``core.batch.advance_chunks``'s arguments after the chunk bounds (X ... wss)."""
         r = self._r
