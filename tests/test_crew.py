@@ -64,12 +64,12 @@ def test_two_threads_take_every_chunk_exactly_once():
         assert S.wait_done(ctl, n, 10)
 
 
-def _physics(B, seed, threads, monkeypatch):
-    """A vector env's physics arguments after a reset and two steps on one thread."""
+def _physics(B, seed, threads, monkeypatch, steps=2):
+    """A vector env on `threads` physics threads after a reset and `steps` steps."""
     monkeypatch.setattr(vector_env, "physics_threads", lambda: threads)
     env = FCIRWVectorEnv(num_envs=B, **KW)
     env.reset(seed=seed)
-    for _ in range(2):
+    for _ in range(steps):
         env.step(np.full((B, 4), 0.3, dtype=np.float32))
     return env
 
@@ -121,10 +121,7 @@ def test_crew_raises_what_the_kernel_raises_and_recovers(monkeypatch):
 
 
 def test_vector_env_close_ends_its_threads(monkeypatch):
-    monkeypatch.setattr(vector_env, "physics_threads", lambda: 2)
-    env = FCIRWVectorEnv(num_envs=4, **KW)
-    env.reset(seed=0)
-    env.step(np.zeros((4, 4), dtype=np.float32))
+    env = _physics(4, 0, 2, monkeypatch, steps=1)
     crew = env._crew
     assert crew is not None and crew.alive
     env.close()
@@ -162,11 +159,8 @@ def test_a_copied_vector_env_steps_on_its_own(monkeypatch):
     # Copies and pickles leave the crew (threads) behind and start their own.
     import pickle
 
-    monkeypatch.setattr(vector_env, "physics_threads", lambda: 2)
-    env = FCIRWVectorEnv(num_envs=4, **KW)
-    env.reset(seed=5)
+    env = _physics(4, 5, 2, monkeypatch, steps=1)
     a = np.full((4, 4), 0.2, dtype=np.float32)
-    env.step(a)
     for clone in (copy.deepcopy(env), pickle.loads(pickle.dumps(env))):
         x0 = env.X.copy()
         got = [clone.step(a)[0] for _ in range(3)]
