@@ -141,6 +141,8 @@ def test_spin_budget_from_the_environment_is_checked(monkeypatch, raw):
     monkeypatch.setenv(_crew.SPIN_ENV_VAR, raw)
     with pytest.raises(ValueError, match=f"FCIRW_SPIN_US = '{raw}'"):
         _crew.spin_us()
+    with pytest.raises(ValueError, match="FCIRW_SPIN_US"):  # when the env is built
+        FCIRWVectorEnv(num_envs=2, **KW)
 
 
 def test_spin_budget_default_and_zero(monkeypatch):

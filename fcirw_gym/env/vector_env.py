@@ -31,7 +31,7 @@ from fcirw_gym.core import layout as L
 from fcirw_gym.core import model as M
 from fcirw_gym.core.batch import advance_many
 from fcirw_gym.env import _engine as E
-from fcirw_gym.env._crew import Crew
+from fcirw_gym.env._crew import Crew, spin_us
 from fcirw_gym.env.fcirw_env import failure_message
 
 
@@ -128,6 +128,7 @@ class FCIRWVectorEnv(VectorEnv):
         self._chunk_bounds = chunk_bounds(B, self._threads)
         self._bounds = np.array(self._chunk_bounds, dtype=np.int64)
         self._crew: Crew | None = None  # the physics worker threads, started on first use
+        self._spin_us = spin_us()  # FCIRW_SPIN_US, checked here rather than at the first step
         self._was_reset = False
         self._renderers: list[Any] = []
         self._last_infos: dict[str, Any] = {}
@@ -331,7 +332,7 @@ class FCIRWVectorEnv(VectorEnv):
         crew = self._crew
         if crew is None or crew.pid != os.getpid():
             # First use, or a forked child (which has the crew object but not its threads).
-            crew = self._crew = Crew(self._threads - 1)
+            crew = self._crew = Crew(self._threads - 1, self._spin_us)
         crew.run(self._bounds, args)
 
     def __getstate__(self) -> dict[str, Any]:
