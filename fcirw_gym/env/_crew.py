@@ -138,6 +138,7 @@ class _State:
     """What the crew's threads share (kept apart from Crew so that they do not keep it alive)."""
 
     def __init__(self) -> None:
+        self.pid = os.getpid()
         self.ctl = S.new_control()
         self.cond = threading.Condition()
         # (version, (bounds, args)): the arrays of the batches published with that version.
@@ -148,6 +149,8 @@ class _State:
         self.threads: list[threading.Thread] = []
 
     def stop(self) -> None:
+        if os.getpid() != self.pid:
+            return  # a forked child: the threads (and whoever held the lock) are not here
         with self.cond:
             self.stopping = True
             S.set_flag(self.ctl, S.STOP)
