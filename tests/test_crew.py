@@ -173,3 +173,35 @@ def test_a_copied_vector_env_steps_on_its_own(monkeypatch):
         clone.close()
         env = saved
     env.close()
+
+
+def _step_in_child(env, a, conn):
+    import os
+
+    obs = env.step(a)[0]
+    conn.send((obs, env._crew.pid == os.getpid() and env._crew.alive))
+    conn.close()
+
+
+def test_a_forked_child_steps_with_threads_of_its_own(monkeypatch):
+    # The child inherits the crew object but not its threads: it starts a crew of its own and
+    # steps exactly as the parent does.
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    env = _physics(4, 6, 2, monkeypatch, steps=1)
+    parent_crew = env._crew
+    a = np.full((4, 4), -0.4, dtype=np.float32)
+    ctx = mp.get_context("fork")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_step_in_child, args=(env, a, there))
+    child.start()
+    assert here.poll(60), "the forked child did not step"
+    got, own_crew = here.recv()
+    child.join(30)
+    assert own_crew
+    assert child.exitcode == 0
+    assert np.array_equal(got, env.step(a)[0])
+    assert env._crew is parent_crew and parent_crew.alive
+    env.close()
