@@ -7,8 +7,9 @@ load in about a second. numba compiles on one core, one kernel after another; he
 cut into two independent parts that run in separate processes:
 
 - ``core``: the contact table of the default car (S1002/UIC60, Polach), ``simulate``'s and the
-  environments' stepping kernel (``advance_etdrk4`` and ``rhs``), the vector env's
-  ``advance_many``, then one reset and step of each environment;
+  environments' stepping kernel (``advance_etdrk4`` and ``rhs``), the vector env's batch
+  kernel (``core.batch.advance_chunks``, which calls ``advance_etdrk4`` through its address
+  and so needs it compiled first), then one reset and step of each environment;
 - ``env``: first the stepping kernel's callees (compiled for its argument types, in the order
   the core part will ask for them), then the environments' own kernels (observation, delay
   line, reward and info, the action map) on small arrays of the real types, and a random

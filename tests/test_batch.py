@@ -175,3 +175,38 @@ def test_chunk_bounds_cover_the_batch_with_shrinking_chunks(n_cars, threads):
     if n_cars >= 2 * threads:
         assert sizes[-1] == 1
     assert sizes[0] <= max(1, n_cars // (2 * threads))
+
+
+def test_the_batch_kernel_calls_the_one_compiled_stepping_kernel():
+    # advance_chunks calls advance_etdrk4 through its address: the overload simulate() and
+    # the single environment use, not a second compile of it ...
+    from fcirw_gym.sim.runner import simulate
+
+    veh = Vehicle(VehicleConfig(wheelset_kind="fcirw", contact=ContactSettings(profile="conical")))
+    simulate(veh, build_track([Straight(50.0)]), 30.0, 0.01)
+    compiled = list(M.advance_etdrk4.signatures)
+    venv = FCIRWVectorEnv(num_envs=2, **KW)
+    venv.reset(seed=0)
+    venv.step(np.zeros((2, 4), dtype=np.float32))
+    venv.close()
+    assert M.advance_etdrk4.signatures == compiled
+    assert batch._advance_signature() in compiled
+    assert batch.advance_address() == batch.advance_address() != 0
+
+
+def test_the_call_through_an_address_refuses_other_argument_types():
+    # ... and the call refuses, when it is compiled, arguments of other types (a call with
+    # them would run machine code built for another memory layout).
+    from numba import njit
+    from numba.core.errors import TypingError
+
+    sig = batch._advance_signature()
+
+    @njit
+    def call(address, x):
+        return batch._advance_at(address, x, x, x, x, 0.0, 0.0, x, 0.0, 0.0, 0.0, 1, 0.0,
+                                 (x, x, x), x, x, x, x, x)  # fmt: skip
+
+    with pytest.raises(TypingError, match="not advance_etdrk4's compiled overload"):
+        call(batch.advance_address(), np.zeros(3))
+    assert sig == batch._advance_signature()

@@ -25,9 +25,23 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, typeof
+from numba.core import cgutils
+from numba.core.callconv import excinfo_t
+from numba.core.errors import TypingError
+from numba.extending import intrinsic
 
-from fcirw_gym.core.model import N_STATE, WS_SHAPES, advance_etdrk4
+from fcirw_gym.contact.table import N_COLUMNS
+from fcirw_gym.core.layout import N_BODY_OUT, N_TRACK_COLUMNS, N_WHEEL_OUT, N_WS_OUT
+from fcirw_gym.core.model import (
+    N_INPUTS,
+    N_PARAMS,
+    N_STATE,
+    WS_SHAPES,
+    advance_etdrk4,
+    new_workspace,
+)
 from fcirw_gym.core.sync import (
     DONE,
     STOP,
@@ -57,15 +71,89 @@ def source_stamp(package: Path = _PACKAGE) -> str:
     return h.hexdigest()[:16]
 
 
+def _advance_signature() -> tuple:
+    """numba types of ``model.advance_etdrk4``'s arguments as ``advance_chunks`` passes them
+    (one car's views of the batch arrays): the one overload that ``sim.runner.simulate`` and
+    the single environment compile too."""
+    B = 1
+    f = np.zeros(B)
+    i = np.zeros(B, dtype=np.int64)
+    ws = tuple(w[0] for w in new_workspace(B))
+    sample = (
+        np.zeros((B, N_STATE))[0], np.zeros((B, N_INPUTS))[0], np.zeros((B, N_PARAMS))[0],
+        np.zeros((B, 2, N_COLUMNS))[0], f[0], f[0], np.zeros((B, 2, N_TRACK_COLUMNS))[0], f[0],
+        f[0], 1e-3, int(i[0]), f[0], ws, np.zeros((B, 8, N_WHEEL_OUT))[0:1],
+        np.zeros((B, 4, N_WS_OUT))[0:1], np.zeros((B, 3, N_BODY_OUT))[0:1], np.empty((0, 5)),
+        np.empty((0, N_STATE)),
+    )  # fmt: skip
+    return tuple(typeof(a) for a in sample)
+
+
+_address: int | None = None
+
+
+def advance_address() -> int:
+    """Address of the compiled ``model.advance_etdrk4`` for ``_advance_signature()`` (compiled or
+    loaded from the cache on first use); ``advance_chunks`` calls it through this address."""
+    global _address
+    if _address is None:
+        sig = _advance_signature()
+        advance_etdrk4.compile(sig)
+        cres = advance_etdrk4.overloads[sig]
+        _address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
+    return _address
+
+
+@intrinsic
+def _advance_at(
+    typingctx, address, x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws,
+    wheel_out, ws_out, body_out, drive, states,
+):  # fmt: skip
+    """advance_etdrk4(x, ..., states) called through its compiled code's address (int64), in
+    numba's calling convention (errors propagate as from a direct call). A direct call would
+    link advance_etdrk4's whole call tree into the caller and optimise it again there (2-3 s
+    of the vector env's first compile); the address is a run-time value, so the caller still
+    caches. The argument types must be those of the compiled overload: checked here."""
+    argtys = (x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out,
+              ws_out, body_out, drive, states)  # fmt: skip
+    expected = _advance_signature()
+    if argtys != expected:
+        raise TypingError(
+            f"_advance_at: argument types {argtys} are not advance_etdrk4's compiled "
+            f"overload {expected}"
+        )
+    advance_etdrk4.compile(expected)
+    resty = advance_etdrk4.overloads[expected].signature.return_type
+
+    def codegen(context, builder, sig, args):
+        cc = context.call_conv
+        fnty = cc.get_function_type(sig.return_type, argtys)
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        retty = cc.get_return_type(sig.return_type).pointee
+        ret = cgutils.alloca_once(builder, retty)
+        builder.store(cgutils.get_null_value(retty), ret)
+        excinfo = cgutils.alloca_once(builder, ir.PointerType(excinfo_t), name="excinfo")
+        packed = list(cc._get_arg_packer(argtys).as_arguments(builder, args[1:]))
+        code = builder.call(fn, [ret, excinfo] + packed)
+        status = cc._get_return_status(builder, code, builder.load(excinfo))
+        with cgutils.if_unlikely(builder, status.is_error):
+            cc.return_status_propagate(builder, status)
+        return context.get_returned_value(builder, sig.return_type, builder.load(ret))
+
+    return resty(address, *argtys), codegen
+
+
 def _build(stamp: str):
     @njit(cache=True, nogil=True)
     def advance_chunks(
-        ctl, generation, version, spins, bounds, X, U, Ps, ctabs, cy0s, cdys, trks, ts0s, tdss,
-        dt, n_steps, y_limits, status, steps, wheel_out, ws_out, body_out, wss,
+        ctl, generation, version, spins, advance_address, bounds, X, U, Ps, ctabs, cy0s, cdys,
+        trks, ts0s, tdss, dt, n_steps, y_limits, status, steps, wheel_out, ws_out, body_out,
+        wss,
     ):  # fmt: skip
         """Take chunks of batch `generation` from control block ctl (``core.sync``) until none
         is left: chunk k advances cars bounds[k]..bounds[k+1]-1 by n_steps steps of dt [s] and
-        records their outputs. Then, if spins > 0, poll for the next batch up to spins times
+        records their outputs (``model.advance_etdrk4`` at advance_address, from
+        ``advance_address()``). Then, if spins > 0, poll for the next batch up to spins times
         and serve it too if it runs on the same arrays (ctl's VERSION equals version).
 
         Returns (generation, moved_on): the last batch seen, and whether it is a newer batch
@@ -92,10 +180,11 @@ def _build(stamp: str):
                         if status[c] != 0:
                             continue
                         ws = (wss[0][c], wss[1][c], wss[2][c])
-                        st, done, _ = advance_etdrk4(
-                            X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c], trks[c], ts0s[c],
-                            tdss[c], dt, n_steps, y_limits[c], ws, wheel_out[c : c + 1],
-                            ws_out[c : c + 1], body_out[c : c + 1], no_drive, no_states,
+                        st, done, _ = _advance_at(
+                            advance_address, X[c], U[c], Ps[c], ctabs[c], cy0s[c], cdys[c],
+                            trks[c], ts0s[c], tdss[c], dt, n_steps, y_limits[c], ws,
+                            wheel_out[c : c + 1], ws_out[c : c + 1], body_out[c : c + 1],
+                            no_drive, no_states,
                         )  # fmt: skip
                         status[c] = st
                         steps[c] = done
@@ -129,6 +218,7 @@ def advance_many(
     ctl = new_control()
     publish(ctl, 1, 0)
     advance_chunks(
-        ctl, 1, 0, 0, np.array([lo, hi], dtype=np.int64), X, U, Ps, ctabs, cy0s, cdys, trks,
-        ts0s, tdss, dt, n_steps, y_limits, status, steps, wheel_out, ws_out, body_out, wss,
+        ctl, 1, 0, 0, advance_address(), np.array([lo, hi], dtype=np.int64), X, U, Ps, ctabs,
+        cy0s, cdys, trks, ts0s, tdss, dt, n_steps, y_limits, status, steps, wheel_out, ws_out,
+        body_out, wss,
     )  # fmt: skip

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from fcirw_gym.core import sync as S
-from fcirw_gym.core.batch import advance_chunks
+from fcirw_gym.core.batch import advance_address, advance_chunks
 
 #: Microseconds a worker polls for the next batch before it blocks: longer than the stepping
 #: thread's work between two batches in a training loop (the rest of the step, the policy's
@@ -112,7 +112,7 @@ class Crew:
             S.publish(st.ctl, g, version)
             st.cond.notify_all()
         try:
-            advance_chunks(st.ctl, g, version, 0, bounds, *args)
+            advance_chunks(st.ctl, g, version, 0, advance_address(), bounds, *args)
         except BaseException:
             # Let no worker start a chunk of this batch, wait for those that did, then raise.
             # A worker's chunk ends in DONE or, if it raised too, in FAILED.
@@ -185,7 +185,9 @@ def _serve(st: _State, spins: int) -> None:
             version, job = st.current
         try:
             while job is not None:
-                seen, moved_on = advance_chunks(st.ctl, seen, version, spins, job[0], *job[1])
+                seen, moved_on = advance_chunks(
+                    st.ctl, seen, version, spins, advance_address(), job[0], *job[1]
+                )
                 if not moved_on or st.stopping:
                     break
                 version, job = st.current  # a newer batch on other arrays
