@@ -12,11 +12,15 @@ numba ``parallel=True`` kernel, and later a thread pool calling a plain chunk ke
 kernel compiles in a fraction of the time of a parfor one (no gufunc, no threading layer)
 (docs/performance.md). :func:`advance_many` runs one range of cars in the calling thread.
 
-The on-disk numba cache of a function is invalidated only by edits of its own source file, but
-the cached machine code of :func:`advance_chunks` contains ``model.advance_etdrk4`` and
-everything it calls. The kernel is therefore built as a closure over a hash of the sources it
-is compiled from: numba puts the closure's contents into the cache key, so an edit of the core
-or the contact library compiles it afresh instead of loading a stale copy.
+The kernel calls ``model.advance_etdrk4`` through the address of its compiled code
+(``_advance_at``), so that it neither contains nor optimises again the core's call tree (numba
+links a direct callee's code into the caller and optimises it there: 2-3 s of the vector env's
+first compile). The on-disk numba cache of a function is invalidated only by edits of its own
+source file, but the cached machine code of :func:`advance_chunks` depends on
+``advance_etdrk4``'s argument types and on ``core.sync``. The kernel is therefore built as a
+closure over a hash of the core's and the contact library's sources: numba puts the closure's
+contents into the cache key, so an edit there compiles it afresh (and checks the argument
+types again) instead of loading a stale copy.
 """
 
 from __future__ import annotations
