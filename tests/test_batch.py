@@ -194,6 +194,7 @@ def test_the_batch_kernel_calls_the_one_compiled_stepping_kernel():
     assert batch.advance_address() == batch.advance_address() != 0
 
 
+@pytest.mark.skipif(not batch._CAN_CALL_AT_ADDRESS, reason="this numba: direct call")
 def test_the_call_through_an_address_refuses_other_argument_types():
     # ... and the call refuses, when it is compiled, arguments of other types (a call with
     # them would run machine code built for another memory layout).

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 from llvmlite import ir
 from numba import njit, typeof
-from numba.core import cgutils
-from numba.core.callconv import excinfo_t
+from numba import types as nbtypes
+from numba.core import callconv, cgutils
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
@@ -108,43 +108,71 @@ def advance_address() -> int:
     return _address
 
 
-@intrinsic
-def _advance_at(
-    typingctx, address, x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws,
-    wheel_out, ws_out, body_out, drive, states,
-):  # fmt: skip
-    """advance_etdrk4(x, ..., states) called through its compiled code's address (int64), in
-    numba's calling convention (errors propagate as from a direct call). A direct call would
-    link advance_etdrk4's whole call tree into the caller and optimise it again there (2-3 s
-    of the vector env's first compile); the address is a run-time value, so the caller still
-    caches. The argument types must be those of the compiled overload: checked here."""
-    argtys = (x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out,
-              ws_out, body_out, drive, states)  # fmt: skip
-    expected = _advance_signature()
-    if argtys != expected:
-        raise TypingError(
-            f"_advance_at: argument types {argtys} are not advance_etdrk4's compiled "
-            f"overload {expected}"
-        )
-    advance_etdrk4.compile(expected)
-    resty = advance_etdrk4.overloads[expected].signature.return_type
+# The call through an address uses numba's calling convention from its internals (CPUCallConv's
+# argument packer and status decoding; built and tested with numba 0.68); a numba without them
+# gets the plain direct call (a longer first compile, the same results).
+_CAN_CALL_AT_ADDRESS = (
+    hasattr(callconv, "excinfo_t")
+    and hasattr(callconv.CPUCallConv, "_get_arg_packer")
+    and hasattr(callconv.CPUCallConv, "_get_return_status")
+)
 
-    def codegen(context, builder, sig, args):
-        cc = context.call_conv
-        fnty = cc.get_function_type(sig.return_type, argtys)
-        fn = builder.inttoptr(args[0], fnty.as_pointer())
-        retty = cc.get_return_type(sig.return_type).pointee
-        ret = cgutils.alloca_once(builder, retty)
-        builder.store(cgutils.get_null_value(retty), ret)
-        excinfo = cgutils.alloca_once(builder, ir.PointerType(excinfo_t), name="excinfo")
-        packed = list(cc._get_arg_packer(argtys).as_arguments(builder, args[1:]))
-        code = builder.call(fn, [ret, excinfo] + packed)
-        status = cc._get_return_status(builder, code, builder.load(excinfo))
-        with cgutils.if_unlikely(builder, status.is_error):
-            cc.return_status_propagate(builder, status)
-        return context.get_returned_value(builder, sig.return_type, builder.load(ret))
+if _CAN_CALL_AT_ADDRESS:
 
-    return resty(address, *argtys), codegen
+    @intrinsic
+    def _advance_at(
+        typingctx, address, x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws,
+        wheel_out, ws_out, body_out, drive, states,
+    ):  # fmt: skip
+        """advance_etdrk4(x, ..., states) called through its compiled code's address (int64), in
+        numba's calling convention (errors propagate as from a direct call). A direct call would
+        link advance_etdrk4's whole call tree into the caller and optimise it again there (2-3 s
+        of the vector env's first compile); the address is a run-time value, so the caller still
+        caches. The argument types must be those of the compiled overload: checked here."""
+        argtys = (x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out,
+                  ws_out, body_out, drive, states)  # fmt: skip
+        expected = _advance_signature()
+        if not isinstance(address, nbtypes.Integer):
+            raise TypingError(f"_advance_at: address must be an integer, got {address}")
+        if argtys != expected:
+            raise TypingError(
+                f"_advance_at: argument types {argtys} are not advance_etdrk4's compiled "
+                f"overload {expected}"
+            )
+        advance_etdrk4.compile(expected)
+        resty = advance_etdrk4.overloads[expected].signature.return_type
+
+        def codegen(context, builder, sig, args):
+            cc = context.call_conv
+            fnty = cc.get_function_type(sig.return_type, argtys)
+            fn = builder.inttoptr(args[0], fnty.as_pointer())
+            retty = cc.get_return_type(sig.return_type).pointee
+            ret = cgutils.alloca_once(builder, retty)
+            builder.store(cgutils.get_null_value(retty), ret)
+            excinfo = cgutils.alloca_once(
+                builder, ir.PointerType(callconv.excinfo_t), name="excinfo"
+            )
+            packed = list(cc._get_arg_packer(argtys).as_arguments(builder, args[1:]))
+            code = builder.call(fn, [ret, excinfo] + packed)
+            status = cc._get_return_status(builder, code, builder.load(excinfo))
+            with cgutils.if_unlikely(builder, status.is_error):
+                cc.return_status_propagate(builder, status)
+            return context.get_returned_value(builder, sig.return_type, builder.load(ret))
+
+        return resty(address, *argtys), codegen
+
+else:
+
+    @njit(cache=True, nogil=True, inline="always")
+    def _advance_at(
+        address, x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out,
+        ws_out, body_out, drive, states,
+    ):  # fmt: skip
+        """advance_etdrk4(x, ..., states), called directly (address unused)."""
+        return advance_etdrk4(
+            x, u, P, ctab, cy0, cdy, trk, ts0, tds, dt, n_steps, y_limit, ws, wheel_out, ws_out,
+            body_out, drive, states,
+        )  # fmt: skip
 
 
 def _build(stamp: str):
