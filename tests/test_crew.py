@@ -205,3 +205,34 @@ def test_a_forked_child_steps_with_threads_of_its_own(monkeypatch):
     assert np.array_equal(got, env.step(a)[0])
     assert env._crew is parent_crew and parent_crew.alive
     env.close()
+
+
+def test_an_interrupted_wait_lets_no_chunk_run_on(monkeypatch):
+    # Ctrl-C while the stepping thread waits for a worker's last chunk: run() re-raises only
+    # once every chunk taken has ended (the arrays stay in use until then) and hands out no
+    # more of that batch.
+    env = _physics(16, 8, 1, monkeypatch)
+    args = env._physics_args()
+    bounds = np.arange(17, dtype=np.int64)  # 16 chunks of one car
+    crew = _crew.Crew(1, 1000.0)
+    real_wait = _crew.S.wait_done
+    calls = []
+
+    def interrupted_wait(ctl, n, spins):
+        calls.append(n)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_wait(ctl, n, spins)
+
+    try:
+        crew.run(bounds, args)  # the worker is polling from here on
+        monkeypatch.setattr(_crew.S, "wait_done", interrupted_wait)
+        with pytest.raises(KeyboardInterrupt):
+            crew.run(bounds, args)
+        ctl = crew._state.ctl
+        done = _crew.S.load(ctl, _crew.S.DONE)
+        assert calls[1] == done <= 16  # waited for exactly the chunks taken
+        assert _take_one(ctl, crew._state.generation, 16) == -1  # none handed out after
+    finally:
+        monkeypatch.undo()
+        crew.close()

@@ -101,6 +101,7 @@ class Crew:
         ``advance_chunks``'s arrays after ``bounds`` (X ... wss)."""
         st = self._state
         n = bounds.size - 1
+        address = advance_address()
         version, job = st.current
         if job is None or not _same(job, (bounds, args)):
             version += 1
@@ -111,20 +112,24 @@ class Crew:
         with st.cond:
             S.publish(st.ctl, g, version)
             st.cond.notify_all()
+        in_own_share = True
         try:
-            advance_chunks(st.ctl, g, version, 0, advance_address(), bounds, *args)
+            advance_chunks(st.ctl, g, version, 0, address, bounds, *args)
+            in_own_share = False
+            while not S.wait_done(st.ctl, n, 1 << 20):
+                if st.error is not None:
+                    raise RuntimeError("a physics worker thread failed") from st.error
         except BaseException:
-            # Let no worker start a chunk of this batch, wait for those that did, then raise.
-            # A worker's chunk ends in DONE or, if it raised too, in FAILED.
+            # An error, or an interrupt while waiting: let no worker start another chunk of
+            # this batch and wait for those that did (the arrays stay in use until then; a
+            # worker's chunk ends in DONE or, if it raised, in FAILED), then raise.
             taken = S.close_claims(st.ctl, g, n)
+            expected = taken - 1 if in_own_share else taken
             deadline = time.monotonic() + 60.0
-            while not S.wait_done(st.ctl, taken - 1, 100000):
+            while not S.wait_done(st.ctl, expected, 100000):
                 if S.load(st.ctl, S.FAILED) or time.monotonic() > deadline:
                     break
             raise
-        while not S.wait_done(st.ctl, n, 1 << 20):
-            if st.error is not None:
-                raise RuntimeError("a physics worker thread failed") from st.error
 
     def close(self) -> None:
         self._finalizer()
