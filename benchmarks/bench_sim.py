@@ -221,28 +221,23 @@ def ppo(
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
     try:
-        return _ppo(PPO, make_sb3_vec_env, num_envs, n_steps, rollouts) | {
-            "torch_threads": torch.get_num_threads()
-        }
+        threads = torch.get_num_threads()
+        venv = make_sb3_vec_env(num_envs=num_envs)
+        model = PPO(
+            "MlpPolicy", venv, n_steps=n_steps, batch_size=min(512, num_envs * n_steps),
+            n_epochs=4, device="cpu", seed=0, verbose=0,
+        )  # fmt: skip
+        model.learn(total_timesteps=num_envs * n_steps)  # warm-up rollout and update
+        steps = num_envs * n_steps * rollouts
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps, reset_num_timesteps=False)
+        el = time.perf_counter() - t0
+        venv.close()
     finally:
         torch.set_num_threads(before)
-
-
-def _ppo(PPO, make_sb3_vec_env, num_envs, n_steps, rollouts) -> dict[str, Any]:
-    venv = make_sb3_vec_env(num_envs=num_envs)
-    model = PPO(
-        "MlpPolicy", venv, n_steps=n_steps, batch_size=min(512, num_envs * n_steps),
-        n_epochs=4, device="cpu", seed=0, verbose=0,
-    )  # fmt: skip
-    model.learn(total_timesteps=num_envs * n_steps)  # warm-up rollout and update
-    steps = num_envs * n_steps * rollouts
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    el = time.perf_counter() - t0
-    venv.close()
     return dict(
         available=True, num_envs=num_envs, n_steps=n_steps, n_epochs=4, timesteps=steps,
-        wall_s=el, steps_per_s=steps / el,
+        wall_s=el, steps_per_s=steps / el, torch_threads=threads,
     )  # fmt: skip
 
 
