@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fcirw_gym.sim import track as T
 from fcirw_gym.sim.irregularity import (
@@ -303,9 +305,95 @@ def test_irregularity_sums_in_two_threads_equal_the_serial_ones(monkeypatch):
 
     irr = Irregularity("german_high_speed_low", seed=4, start_m=5.0, end_m=900.0)
     s = np.arange(0.0, 950.0, 0.1)
+    monkeypatch.setattr(irr_mod, "FFT_SUM_POINTS", 10**9)  # the rotation sums, not the FFT
     monkeypatch.setattr(irr_mod, "PARALLEL_SUM_POINTS", 10**9)
     serial = irr.evaluate(s)
     monkeypatch.setattr(irr_mod, "PARALLEL_SUM_POINTS", 1)
     threaded = irr.evaluate(s)
     for a, b in zip(serial, threaded, strict=True):
         assert np.array_equal(a, b)
+
+
+def _extended_direct_sum(s, omega, amp, phase):
+    """sum_k amp_k cos(omega_k s + phase_k) and its d/ds, term by term in long double."""
+    ld = np.longdouble
+    s = s.astype(ld)
+    value = np.zeros(s.size, ld)
+    rate = np.zeros(s.size, ld)
+    for w, a, p in zip(omega.astype(ld), amp.astype(ld), phase.astype(ld), strict=True):
+        arg = w * s + p
+        value += a * np.cos(arg)
+        rate -= a * w * np.sin(arg)
+    return value.astype(float), rate.astype(float)
+
+
+@pytest.mark.skipif(
+    np.finfo(np.longdouble).eps > 1e-18, reason="needs an extended-precision long double"
+)
+def test_harmonic_sums_match_an_extended_precision_direct_sum():
+    # 1 km along the line, where the phases are large. Tolerances relative to each column's
+    # RMS: the FFT sums 3e-12 (measured <= 1.0e-12 for seeds 1-4, both spectra), the rotation
+    # sums 5e-10 (measured <= 1.6e-10: each re-seed's cos(omega s + phase) is rounded in double).
+    from fcirw_gym.sim import irregularity as irr_mod
+
+    omega, amp_a, ph_a, amp_c, ph_c = Irregularity("german_high_speed_low", seed=2).harmonics()
+    s = 0.1 * np.arange(10_000, 10_601)
+    exact = _extended_direct_sum(s, omega, amp_a, ph_a) + _extended_direct_sum(
+        s, omega, amp_c, ph_c
+    )
+    fft = irr_mod._fft_sums(s, 0.1, omega, (amp_a, ph_a), (amp_c, ph_c))
+    rotation = (irr_mod._harmonic_sum(s, omega, amp_a, ph_a),
+                irr_mod._harmonic_sum(s, omega, amp_c, ph_c))  # fmt: skip
+    for got, tol in ((fft, 3e-12), (rotation, 5e-10)):
+        for column, ref in zip(got[0] + got[1], exact, strict=True):
+            assert np.abs(column - ref).max() <= tol * np.sqrt(np.mean(ref**2))
+
+
+def _direct_sum(s, omega, amp, phase):
+    """The same sums in double precision, every cosine evaluated (no recurrence)."""
+    arg = np.outer(s, omega) + phase
+    return np.cos(arg) @ amp, -(np.sin(arg) @ (amp * omega))
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    n=st.integers(1536, 2500),
+    step=st.floats(0.02, 0.25),
+    start=st.floats(-60.0, 1500.0),
+    seed=st.integers(0, 2**31),
+    descending=st.booleans(),
+)
+def test_fft_sums_equal_a_direct_sum_on_any_uniform_grid(n, step, start, seed, descending):
+    # Within 1e-11 of each column's RMS: the direct sum's own error is its phases' rounding
+    # (|omega s| up to 1e4 rad: ~1e-12). The rotation sums are not the reference here: they take
+    # the step from the first two points, whose rounding they accumulate over 1024 steps (up to
+    # 3e-10 at 0.5 km, above).
+    from fcirw_gym.sim import irregularity as irr_mod
+
+    omega, amp_a, ph_a, amp_c, ph_c = Irregularity("german_high_speed_high", seed=seed).harmonics()
+    s = start + step * np.arange(n)
+    if descending:
+        s = s[::-1].copy()
+    h = irr_mod._uniform_step(s)
+    assert h == pytest.approx(-step if descending else step, rel=1e-9)
+    fft = irr_mod._fft_sums(s, h, omega, (amp_a, ph_a), (amp_c, ph_c))
+    direct = _direct_sum(s, omega, amp_a, ph_a) + _direct_sum(s, omega, amp_c, ph_c)
+    for got, ref in zip(fft[0] + fft[1], direct, strict=True):
+        assert np.abs(got - ref).max() <= 1e-11 * np.sqrt(np.mean(ref**2))
+
+
+def test_evaluate_picks_the_fft_sums_on_long_uniform_grids_only(monkeypatch):
+    from fcirw_gym.sim import irregularity as irr_mod
+
+    calls = []
+    real_fft, real_two = irr_mod._fft_sums, irr_mod._two_sums
+    monkeypatch.setattr(irr_mod, "_fft_sums", lambda *a: calls.append("fft") or real_fft(*a))
+    monkeypatch.setattr(irr_mod, "_two_sums", lambda *a: calls.append("rot") or real_two(*a))
+    irr = Irregularity("german_high_speed_low", seed=1)
+    n = irr_mod.FFT_SUM_POINTS
+    irr.evaluate(0.1 * np.arange(n), taper=False)
+    irr.evaluate(0.1 * np.arange(n - 1), taper=False)
+    uneven = 0.1 * np.arange(n) + 1e-3 * (np.arange(n) % 2)
+    irr.evaluate(uneven, taper=False)
+    assert calls == ["fft", "rot", "rot"]
+    assert irr_mod._uniform_step(uneven) is None and irr_mod._uniform_step(np.zeros(2)) is None

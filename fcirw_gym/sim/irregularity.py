@@ -20,6 +20,10 @@ cosine with amplitude sqrt(2 * int_bin S dOmega), a wavenumber drawn uniformly i
 uniform random phase. The variance of the sum is therefore exactly the spectrum integral over the
 band (up to the finite-record fluctuation of the sample), and the derivative d/ds is analytic.
 Everything is deterministic from ``seed`` through ``numpy.random.default_rng``.
+
+Evaluation: on a uniform grid of at least ``FFT_SUM_POINTS`` points (a track table) the sums go
+through a non-uniform FFT (``_fft_sums``, O(n log n)); shorter grids through a rotation
+recurrence per harmonic (``_harmonic_sum``), other points through direct evaluation.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+import scipy.fft as sf
 from numba import njit
 
 # Spectrum constants (shared by both levels). Omega in rad/m.
@@ -249,7 +254,11 @@ class Irregularity:
         flat = s.reshape(-1)
         out = [a.reshape(-1) for a in (align, align_rate, cross, cross_rate)]
         pts = np.ascontiguousarray(flat[idx])
-        (va, ra), (vc, rc) = _two_sums(pts, omega, (amp_a, ph_a), (amp_c, ph_c))
+        step = _uniform_step(pts)
+        if step is not None and pts.size >= FFT_SUM_POINTS:
+            (va, ra), (vc, rc) = _fft_sums(pts, step, omega, (amp_a, ph_a), (amp_c, ph_c))
+        else:
+            (va, ra), (vc, rc) = _two_sums(pts, omega, (amp_a, ph_a), (amp_c, ph_c))
         out[0][idx] = va
         out[1][idx] = ra
         out[2][idx] = vc
@@ -283,6 +292,96 @@ def _window(s: np.ndarray, start: float, end: float) -> tuple[np.ndarray, np.nda
 #: Points from which the alignment and cross-level sums run in two threads (below, one
 #: thread's start costs more than the sum).
 PARALLEL_SUM_POINTS = 4000
+#: Points of a uniform grid from which the sums go through the FFT (``_fft_sums``); below, the
+#: rotation sums (``_harmonic_sum``) are as fast (side by side: 1024 points 0.9 against 0.7-0.8
+#: ms, 14,000 points 11.3 against 2.7 ms). The paper's critical-speed track (280 points) stays
+#: on the rotation sums.
+FFT_SUM_POINTS = 1536
+#: The Gaussian spreading kernel's half width (grid points each side) and the fine grid's
+#: oversampling of the FFT sums. With these the sums are within 2e-13 (values) and 1e-12
+#: (rates) of an extended-precision direct sum, relative to their RMS (tests); 14 points
+#: already reach that floor, 12 give 3e-11 (Greengard and Lee 2004, table 1).
+FFT_HALF_WIDTH = 16
+FFT_OVERSAMPLING = 2
+
+
+def _uniform_step(pts: np.ndarray) -> float | None:
+    """The grid step (m) when pts are equally spaced (the criterion of ``_harmonic_sum``),
+    else None."""
+    if pts.size <= 2:
+        return None
+    d = np.diff(pts)
+    h = float(d[0])
+    if not np.all(np.abs(d[1:] - h) <= 1e-9 * max(1.0, abs(h))):
+        return None
+    return float(pts[-1] - pts[0]) / (pts.size - 1)
+
+
+def _fft_sums(pts, step, omega, first, second):
+    """The two harmonic sums and their d/ds on equally spaced pts by one non-uniform FFT each
+    for the values and the rates (type 1, Gaussian gridding: Greengard and Lee, SIAM Review 46,
+    2004): the same (value, rate) pairs as ``_two_sums``, within 2e-13 / 1e-12 of the exact sums
+    where the rotation is within 2e-12 / 1.2e-11 (relative to the RMS; tests).
+
+    With s_j = s_mid + t h (t = j - n // 2) each cosine is Re(B_k e^{i x_k t}), B_k = amp_k
+    e^{i(omega_k s_mid + phase_k)}, x_k = omega_k h; a real sum is half the sum over the
+    sources +x_k (B_k) and -x_k (conj B_k), and the second sum rides in the imaginary part of
+    the same transform. Cost O(n log n + harmonics) instead of O(n harmonics).
+    """
+    n = pts.size
+    c = n // 2
+    s_mid = float(pts[c])
+    big = sf.next_fast_len(FFT_OVERSAMPLING * n)
+    r = FFT_OVERSAMPLING
+    tau = math.pi * FFT_HALF_WIDTH / (n * n * r * (r - 0.5))
+    (amp_1, ph_1), (amp_2, ph_2) = first, second
+    b1 = amp_1 * np.exp(1j * (omega * s_mid + ph_1))
+    b2 = amp_2 * np.exp(1j * (omega * s_mid + ph_2))
+    x = omega * step
+    sources = np.concatenate((x, -x))
+    packed = 0.5 * np.concatenate((b1 + 1j * b2, np.conj(b1) + 1j * np.conj(b2)))
+    # d/ds of Re(B e^{i omega s}) is Re(i omega B e^{i omega s}); at -x the conjugate's factor.
+    factor = np.concatenate((1j * omega, -1j * omega))
+    grid = np.zeros((2, big), dtype=np.complex128)
+    _spread_gaussian(sources, packed, packed * factor, grid, 2.0 * math.pi / big, tau,
+                     FFT_HALF_WIDTH)  # fmt: skip
+    coarse = sf.ifft(grid, axis=1, overwrite_x=True)
+    t = np.arange(-c, n - c, dtype=np.float64)
+    # The Gaussian's Fourier coefficients divided out; t = -c..-1 wraps to the end of the grid.
+    scale = math.sqrt(math.pi / tau) * np.exp(tau * t * t)
+    value = np.concatenate((coarse[0, big - c :], coarse[0, : n - c])) * scale
+    rate = np.concatenate((coarse[1, big - c :], coarse[1, : n - c])) * scale
+    return (value.real.copy(), rate.real.copy()), (value.imag.copy(), rate.imag.copy())
+
+
+@njit(cache=True, nogil=True)
+def _spread_gaussian(sources, value_weights, rate_weights, grid, delta, tau, half_width):
+    """grid[0] += sum_k value_weights_k g(m delta - sources_k), grid[1] likewise with
+    rate_weights, for the 2 half_width fine-grid points m nearest each source, g the Gaussian
+    exp(-u^2 / (4 tau)) (periodic on [0, 2 pi) through the indices). Each source's weights
+    come from two exponentials and a product recurrence (Greengard and Lee's fast gridding)."""
+    size = grid.shape[1]
+    width = 2 * half_width
+    fixed = np.empty(width)
+    for j in range(width):
+        u = (j - half_width + 1) * delta
+        fixed[j] = math.exp(-u * u / (4.0 * tau))
+    for k in range(sources.size):
+        m0 = int(math.floor(sources[k] / delta))
+        xi = sources[k] - m0 * delta
+        ratio = math.exp(xi * delta / (2.0 * tau))
+        g = math.exp(-xi * xi / (4.0 * tau)) * ratio ** (1 - half_width)
+        start = (m0 - half_width + 1) % size
+        vr, vi = value_weights[k].real, value_weights[k].imag
+        rr, ri = rate_weights[k].real, rate_weights[k].imag
+        for j in range(width):
+            w = g * fixed[j]
+            m = start + j
+            if m >= size:
+                m -= size
+            grid[0, m] += complex(vr * w, vi * w)
+            grid[1, m] += complex(rr * w, ri * w)
+            g *= ratio
 
 
 def _two_sums(pts, omega, first, second):
@@ -316,16 +415,18 @@ def _rotate(re, im, c, s):
     return re * c - im * s, re * s + im * c
 
 
-# reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster: a random scenario's
-# reset is mostly this sum); the results move at the 1e-12 level of the rotation's own
-# round-off. No nnan / ninf: NaN and inf keep their IEEE meaning.
+# reassoc lets LLVM vectorise the sums over the harmonics (3-4x faster); the results move at
+# the 1e-12 level of the rotation's own round-off. No nnan / ninf: NaN and inf keep their IEEE
+# meaning.
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _harmonic_sum(s, omega, amp, phase):
     """sum_k amp_k cos(omega_k s + phase_k) and its d/ds at each s.
 
-    On a uniform grid (the track table) each harmonic is advanced by one complex rotation per
-    step instead of a cos/sin call; it is re-seeded exactly every 1024 points so round-off cannot
-    accumulate (drift < 1e-12 relative). Non-uniform points fall back to direct evaluation.
+    On a uniform grid each harmonic is advanced by one complex rotation per step instead of a
+    cos/sin call, re-seeded exactly every 1024 points. The step is s[1] - s[0], whose rounding
+    the rotation accumulates over those 1024 points: within 1e-12-1e-11 of the exact sums near
+    s = 0, up to 3e-10 (relative to the RMS) some 500 m out (tests). Long uniform grids go
+    through ``_fft_sums`` instead (``evaluate``). Non-uniform points: direct evaluation.
     """
     n = s.size
     m = omega.size
