@@ -397,3 +397,24 @@ def test_evaluate_picks_the_fft_sums_on_long_uniform_grids_only(monkeypatch):
     irr.evaluate(uneven, taper=False)
     assert calls == ["fft", "rot", "rot"]
     assert irr_mod._uniform_step(uneven) is None and irr_mod._uniform_step(np.zeros(2)) is None
+
+
+def test_design_geometry_by_runs_equals_per_point_coefficients():
+    # The ascending grid's per-segment path and the per-point path are the same operations:
+    # equal bit for bit, on the grid and on shuffled points.
+    secs = table2_sections()
+    seg = T._segments(T.validate_sections(secs), 20.0, 50.0)
+    s = 0.1 * np.arange(-200, 7501)
+    by_runs = T._evaluate_geometry(seg, s)
+    order = np.random.default_rng(0).permutation(s.size)
+    per_point = T._evaluate_geometry(seg, s[order])
+    np.testing.assert_array_equal(by_runs[order], per_point)
+
+
+def test_irregularity_of_a_2d_array_is_the_flat_one_reshaped():
+    irr = Irregularity("german_high_speed_low", seed=3, start_m=10.0, end_m=250.0)
+    s = 0.1 * np.arange(-200, 3000)
+    flat = irr.evaluate(s)
+    square = irr.evaluate(s.reshape(2, -1))
+    for a, b in zip(flat, square, strict=True):
+        np.testing.assert_array_equal(a, b.reshape(-1))

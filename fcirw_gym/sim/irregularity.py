@@ -244,14 +244,16 @@ class Irregularity:
         end = self.end_m if self.end_m is not None else end_default_m
         if taper and end is None:
             raise ValueError("Irregularity.end_m is None and no end_default_m was given")
+        flat = s.reshape(-1)
         if taper:
-            idx = np.nonzero((s > self.start_m) & (s < end))[0]
+            idx = np.flatnonzero((flat > self.start_m) & (flat < end))
         else:
-            idx = np.arange(s.size)
+            idx = np.arange(flat.size)
         if idx.size == 0:
             return align, align_rate, cross, cross_rate
+        if idx[-1] - idx[0] + 1 == idx.size:  # a run of points (a track's grid): views, no gathers
+            idx = slice(int(idx[0]), int(idx[-1]) + 1)
         omega, amp_a, ph_a, amp_c, ph_c = self.harmonics()
-        flat = s.reshape(-1)
         out = [a.reshape(-1) for a in (align, align_rate, cross, cross_rate)]
         pts = np.ascontiguousarray(flat[idx])
         step = _uniform_step(pts)

@@ -231,16 +231,29 @@ def _evaluate_geometry(seg: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Design-geometry columns at distances s (exact, no discretisation error)."""
     j = np.searchsorted(seg[:, 0], s, side="right") - 1
     j = np.clip(j, 0, seg.shape[0] - 1)
-    s_a, _, k0, k1, t0, t1, h0, y0 = (seg[j, c] for c in range(8))
-    u = s - s_a
     out = np.zeros((s.size, N_TRACK_COLUMNS))
+    if s.size and np.all(j[1:] >= j[:-1]):
+        # Ascending s (a track's grid): each segment's run of points with its coefficients as
+        # scalars, instead of gathering eight coefficient arrays; the same operations, so the
+        # same bits (-30 % of the time).
+        lo = 0
+        for hi in [*(np.flatnonzero(j[1:] != j[:-1]) + 1).tolist(), s.size]:
+            _fill_geometry(out[lo:hi], s[lo:hi], *seg[j[lo]].tolist())
+            lo = hi
+    else:
+        _fill_geometry(out, s, *(seg[j, c] for c in range(8)))
+    return out
+
+
+def _fill_geometry(out, s, s_a, _length, k0, k1, t0, t1, h0, y0) -> None:
+    """The design-geometry columns of out at s from one segment's (or per-point) coefficients."""
+    u = s - s_a
     out[:, CURVATURE] = k0 + k1 * u
     out[:, CANT] = t0 + t1 * u
     out[:, HEADING] = h0 + k0 * u + k1 * u**2 / 2.0
     out[:, LATERAL] = y0 + h0 * u + k0 * u**2 / 2.0 + k1 * u**3 / 6.0
     out[:, CURVATURE_RATE] = k1
     out[:, CANT_RATE] = t1
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
