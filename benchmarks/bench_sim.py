@@ -178,8 +178,19 @@ def halfcheetah(seconds: float = 3.0) -> float | None:
     return rate
 
 
-def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, float]:
-    """Env steps per second (cars x batch steps / s) of the native FCIRWVectorEnv, all cores."""
+def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, dict[str, float]]:
+    """Env steps per second (cars x batch steps / s) of the native FCIRWVectorEnv, all cores,
+    over whole episode cycles with random actions.
+
+    Every car's episode lasts as long (the default random lines: 15 s, 1500 steps), so the
+    cars end together and their resets come in one burst, in the autoreset step after. A
+    window of a few seconds holds that burst or not depending on the machine's moment; a cycle
+    (from a reset through the next autoreset step, 1501 steps) holds it once, as training
+    does. Timed: as many whole cycles (counted from just after three warm-up steps) as fill
+    `seconds`, at least one. Per size: ``steps_per_s`` over the cycles,
+    ``between_resets_steps_per_s`` without the autoreset steps, ``reset_burst_s`` the mean
+    autoreset step, ``cycle_steps``.
+    """
     from fcirw_gym.env.vector_env import FCIRWVectorEnv
 
     out = {}
@@ -188,17 +199,43 @@ def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, float]:
         env.reset(seed=0)
         rng = np.random.default_rng(0)
         shape = env.action_space.shape
-        for _ in range(3):
-            env.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+        actions = [rng.uniform(-1.0, 1.0, shape).astype(np.float32) for _ in range(64)]
+        warm = 3
+        for k in range(warm):
+            env.step(actions[k])
+        since_reset = warm
+        cycle = 0  # batch steps from a reset through the next autoreset step, once seen
+        pending = np.zeros(b, dtype=bool)  # cars whose next step is their autoreset step
+        done_once = np.zeros(b, dtype=bool)
         n = 0
+        bursts: list[float] = []
         t0 = time.perf_counter()
         while True:
-            env.step(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+            burst = pending.any()
+            t1 = time.perf_counter()
+            _, _, term, trunc, _ = env.step(actions[n % len(actions)])
+            t2 = time.perf_counter()
             n += 1
-            el = time.perf_counter() - t0
-            if el >= seconds and n >= 5:
+            since_reset += 1
+            if burst:
+                bursts.append(t2 - t1)
+                done_once |= pending
+            pending = term | trunc
+            if not cycle and done_once.all():
+                cycle = since_reset
+            el = t2 - t0
+            if cycle and n % cycle == 0 and el >= seconds:
                 break
-        out[b] = n * b / el
+            if not cycle and el >= 20.0 * seconds:  # episodes that never end: a plain window
+                break
+        steps = n * b / el
+        between = (n - len(bursts)) * b / (el - sum(bursts)) if bursts else steps
+        out[b] = {
+            "steps_per_s": steps,
+            "between_resets_steps_per_s": between,
+            "reset_burst_s": float(np.mean(bursts)) if bursts else 0.0,
+            "cycle_steps": cycle,
+        }
         env.close()
     return out
 

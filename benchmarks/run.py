@@ -92,7 +92,7 @@ def run(quick: bool = False, skip: tuple[str, ...] = ()) -> dict[str, Any]:
         try:
             v = S.vector_env(seconds=1.0 if quick else 3.0)
             out["vector_env"] = {str(k): r for k, r in v.items()}
-            out["vector_env_steps_per_s"] = v.get(64)
+            out["vector_env_steps_per_s"] = v[64]["steps_per_s"] if 64 in v else None
         except ImportError as e:
             out["vector_env"] = {"available": False, "reason": f"not available: {e}"}
             out["vector_env_steps_per_s"] = None
@@ -126,7 +126,7 @@ def table(r: dict[str, Any]) -> str:
         f"| single env steps/s (per_wheelset) | {_f(r.get('env_steps_per_s'))} | >= HalfCheetah |",
         f"| HalfCheetah-v5 steps/s | {_f(r.get('halfcheetah_steps_per_s'))} | |",
         f"| env / HalfCheetah | {_f(r.get('env_vs_halfcheetah_ratio'), '{:.3f}')} | >= 1 |",
-        f"| vector env steps/s, 64 cars, all cores "
+        f"| vector env steps/s, 64 cars, all cores (whole episode cycles, resets included) "
         f"| {_f(r.get('vector_env_steps_per_s'))} | >= 50,000 |",
     ]
     for v in r.get("simulator_variants", []):
@@ -209,10 +209,15 @@ def table(r: dict[str, Any]) -> str:
             lines.append(f"| {mode} | {_f(v)} |")
     v = r.get("vector_env")
     if isinstance(v, dict) and v.get("available", True):
-        lines += ["", "Native vector env, env steps/s (all cores):", "", "| cars | env steps/s |",
-                  "|---|---|"]  # fmt: skip
+        lines += ["", "Native vector env, env steps/s (all cores, random actions, whole episode "
+                  "cycles: 1500 steps and the autoreset step, whose resets come in one burst):",
+                  "", "| cars | env steps/s | between resets | reset burst | cycles' steps |",
+                  "|---|---|---|---|---|"]  # fmt: skip
         for k, val in v.items():
-            lines.append(f"| {k} | {_f(val)} |")
+            lines.append(
+                f"| {k} | {_f(val['steps_per_s'])} | {_f(val['between_resets_steps_per_s'])} "
+                f"| {val['reset_burst_s'] * 1e3:.0f} ms | {val['cycle_steps']} |"
+            )
     p = r.get("ppo")
     if p:
         if p.get("available"):
