@@ -14,7 +14,7 @@ and the environment's own overhead (observation, reward, termination, info, Pyth
 The vector environment's physics is ``core.batch.advance_many`` on contiguous chunks in a
 thread pool (it replaced a numba ``parallel=True`` kernel; docs/performance.md has the
 side-by-side comparison that decided it).
-The single-environment rates include its resets (a random scenario's track takes ~10 ms to
+The single-environment rates include its resets (a random scenario's track takes 2-6 ms to
 build; the track cache is emptied before each run, as training on random lines rarely meets a
 line twice); ``single_step_only`` excludes them.
 """

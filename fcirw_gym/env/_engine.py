@@ -474,7 +474,7 @@ def clear_track_cache() -> None:
 
 def track_for(scenario: Scenario) -> Track:
     """The scenario's sampled track, from a small LRU cache (building a random line's takes
-    7-17 ms)."""
+    2-6 ms, the longer the line, the longer)."""
     key = json.dumps(
         {"s": scenario.sections, "i": scenario.irregularity}, sort_keys=True, default=str
     )
