@@ -295,14 +295,15 @@ def _window(s: np.ndarray, start: float, end: float) -> tuple[np.ndarray, np.nda
 #: thread's start costs more than the sum).
 PARALLEL_SUM_POINTS = 4000
 #: Points of a uniform grid from which the sums go through the FFT (``_fft_sums``); below, the
-#: rotation sums (``_harmonic_sum``) are as fast (side by side: 1024 points 0.9 against 0.7-0.8
-#: ms, 14,000 points 11.3 against 2.7 ms). The paper's critical-speed track (280 points) stays
-#: on the rotation sums.
+#: rotation sums (``_harmonic_sum``) are about as fast (both sums on one thread, rotation against
+#: FFT: 1024 points 0.9 against 0.7-0.8 ms, 14,000 points 11.3 against 2.7 ms; a whole
+#: ``evaluate`` of 1701 points 1.71 against 1.76 ms). The paper's critical-speed stretch (280
+#: points) stays on the rotation sums.
 FFT_SUM_POINTS = 1536
 #: The Gaussian spreading kernel's half width (grid points each side) and the fine grid's
 #: oversampling of the FFT sums. With these the sums are within 2e-13 (values) and 1e-12
-#: (rates) of an extended-precision direct sum, relative to their RMS (tests); 14 points
-#: already reach that floor, 12 give 3e-11 (Greengard and Lee 2004, table 1).
+#: (rates) of an extended-precision direct sum, relative to their RMS (tests); measured: 14
+#: points already reach that floor, 12 give 3e-11, 10 give 2e-9.
 FFT_HALF_WIDTH = 16
 FFT_OVERSAMPLING = 2
 
@@ -323,7 +324,8 @@ def _fft_sums(pts, step, omega, first, second):
     """The two harmonic sums and their d/ds on equally spaced pts by one non-uniform FFT each
     for the values and the rates (type 1, Gaussian gridding: Greengard and Lee, SIAM Review 46,
     2004): the same (value, rate) pairs as ``_two_sums``, within 2e-13 / 1e-12 of the exact sums
-    where the rotation is within 2e-12 / 1.2e-11 (relative to the RMS; tests).
+    relative to the RMS wherever the grid lies (the rotation: up to 4e-12 / 1.5e-11 on a grid
+    from -20 m to 1.4 km, up to 4e-11 / 1.6e-10 on one from 0.9 to 1.1 km; tests).
 
     With s_j = s_mid + t h (t = j - n // 2) each cosine is Re(B_k e^{i x_k t}), B_k = amp_k
     e^{i(omega_k s_mid + phase_k)}, x_k = omega_k h; a real sum is half the sum over the
