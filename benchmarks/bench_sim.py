@@ -187,7 +187,8 @@ def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, dict[str, 
     window of a few seconds holds that burst or not depending on the machine's moment; a cycle
     (from a reset through the next autoreset step, 1501 steps) holds it once, as training
     does. Timed: as many whole cycles (counted from just after three warm-up steps) as fill
-    `seconds`, at least one. Per size: ``steps_per_s`` over the cycles,
+    `seconds`, at least one (episodes that never end: a plain window of 20 x `seconds`, at
+    least 60 s). Per size: ``steps_per_s`` over the cycles,
     ``between_resets_steps_per_s`` without the autoreset steps, ``reset_burst_s`` the mean
     autoreset step, ``cycle_steps``.
     """
@@ -226,7 +227,7 @@ def vector_env(sizes=VECTOR_SIZES, seconds: float = 3.0) -> dict[int, dict[str, 
             el = t2 - t0
             if cycle and n % cycle == 0 and el >= seconds:
                 break
-            if not cycle and el >= 20.0 * seconds:  # episodes that never end: a plain window
+            if not cycle and el >= max(20.0 * seconds, 60.0):  # episodes that never end
                 break
         steps = n * b / el
         between = (n - len(bursts)) * b / (el - sum(bursts)) if bursts else steps
