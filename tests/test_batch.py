@@ -157,7 +157,7 @@ def test_vector_env_threads_equal_one_thread(monkeypatch):
         else:
             monkeypatch.setenv("FCIRW_SPIN_US", spin)
         many, o = run(threads)
-        assert many._threads == min(B, threads) and many._chunk_bounds == list(range(B + 1))
+        assert many._threads == min(B, threads) and many._bounds.tolist() == list(range(B + 1))
         assert np.array_equal(o1, o)
         assert np.array_equal(one.X, many.X)
         many.close()

@@ -84,7 +84,6 @@ class Crew:
         us = spin_us() if spin_microseconds is None else float(spin_microseconds)
         fits = workers + 1 <= available_cpus()
         self.spins = int(us * polls_per_us()) if fits and us > 0 else 0
-        self.pid = os.getpid()
         self._state = _State()
         self._finalizer = weakref.finalize(self, self._state.stop)
         for k in range(workers):
@@ -132,6 +131,11 @@ class Crew:
 
     def close(self) -> None:
         self._finalizer()
+
+    @property
+    def pid(self) -> int:
+        """The process whose threads these are (a forked child has the object, not them)."""
+        return self._state.pid
 
     @property
     def alive(self) -> bool:

@@ -125,8 +125,7 @@ class FCIRWVectorEnv(VectorEnv):
         self._no_failures = np.array([""] * B, dtype=object)
         self._obs = np.zeros((B, self._r.n_obs), dtype=np.float32)
         self._threads = min(B, physics_threads())
-        self._chunk_bounds = chunk_bounds(B, self._threads)
-        self._bounds = np.array(self._chunk_bounds, dtype=np.int64)
+        self._bounds = np.array(chunk_bounds(B, self._threads), dtype=np.int64)
         self._crew: Crew | None = None  # the physics worker threads, started on first use
         self._spin_us = spin_us()  # FCIRW_SPIN_US, checked here rather than at the first step
         self._was_reset = False

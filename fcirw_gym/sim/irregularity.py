@@ -306,6 +306,9 @@ FFT_SUM_POINTS = 1536
 #: points already reach that floor, 12 give 3e-11, 10 give 2e-9.
 FFT_HALF_WIDTH = 16
 FFT_OVERSAMPLING = 2
+#: Points are equally spaced when every step is within this share (of max(1 m, step)) of the
+#: first (``_uniform_step`` and ``_harmonic_sum``).
+UNIFORM_STEP_TOLERANCE = 1e-9
 
 
 def _uniform_step(pts: np.ndarray) -> float | None:
@@ -315,7 +318,7 @@ def _uniform_step(pts: np.ndarray) -> float | None:
         return None
     d = np.diff(pts)
     h = float(d[0])
-    if not np.all(np.abs(d[1:] - h) <= 1e-9 * max(1.0, abs(h))):
+    if not np.all(np.abs(d[1:] - h) <= UNIFORM_STEP_TOLERANCE * max(1.0, abs(h))):
         return None
     return float(pts[-1] - pts[0]) / (pts.size - 1)
 
@@ -335,8 +338,9 @@ def _fft_sums(pts, step, omega, first, second):
     n = pts.size
     c = n // 2
     s_mid = float(pts[c])
-    big = sf.next_fast_len(FFT_OVERSAMPLING * n)
     r = FFT_OVERSAMPLING
+    big = sf.next_fast_len(r * n)
+    # The Gaussian's variance parameter (rad^2) for half-width FFT_HALF_WIDTH: Greengard-Lee's.
     tau = math.pi * FFT_HALF_WIDTH / (n * n * r * (r - 0.5))
     (amp_1, ph_1), (amp_2, ph_2) = first, second
     b1 = amp_1 * np.exp(1j * (omega * s_mid + ph_1))
@@ -440,7 +444,7 @@ def _harmonic_sum(s, omega, amp, phase):
     if uniform:
         h = s[1] - s[0]
         for i in range(2, n):
-            if abs(s[i] - s[i - 1] - h) > 1e-9 * max(1.0, abs(h)):
+            if abs(s[i] - s[i - 1] - h) > UNIFORM_STEP_TOLERANCE * max(1.0, abs(h)):
                 uniform = False
                 break
     if not uniform:

@@ -246,7 +246,10 @@ def _evaluate_geometry(seg: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def _fill_geometry(out, s, s_a, _length, k0, k1, t0, t1, h0, y0) -> None:
-    """The design-geometry columns of out at s from one segment's (or per-point) coefficients."""
+    """The design-geometry columns of out at s [m] from one segment's (or per-point)
+    coefficients (a row of ``_segments``): start s_a [m], curvature k0 [1/m] + k1 [1/m^2] u,
+    cant t0 [rad] + t1 [rad/m] u, heading h0 [rad] and lateral offset y0 [m] at u = s - s_a = 0
+    (signs as the table's columns)."""
     u = s - s_a
     out[:, CURVATURE] = k0 + k1 * u
     out[:, CANT] = t0 + t1 * u
