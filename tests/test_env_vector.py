@@ -101,3 +101,30 @@ def test_vector_render() -> None:
     venv.step(np.zeros((2, 4)))
     frames = venv.render()
     assert len(frames) == 2 and frames[0].ndim == 3
+
+
+def test_track_stack_holds_the_longest_random_line() -> None:
+    """The batch's track stack is sized at construction for the longest line a random episode
+    can sample (no growth, and no copy of the whole stack, in a later reset). The lines that
+    need the most rows are those whose crop keeps a whole transition past the reach: found among
+    2000 scenario seeds (about 0.8 % of lines exceed the reach alone by up to 350 m), built as
+    make_car builds them, and compared with the bound."""
+    from fcirw_gym.env import _engine as E
+    from fcirw_gym.env.scenarios import scenario_from_seed
+
+    env = FCIRWVectorEnv(num_envs=1)
+    bound = env._trks.shape[1]
+    r = env._r
+    lengths = []
+    for seed in range(2000):
+        sc = scenario_from_seed(seed)
+        cropped = E.crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0)
+        lengths.append((sum(float(s["length_m"]) for s in cropped.sections), seed))
+    for _, seed in sorted(lengths)[-3:]:
+        sc = scenario_from_seed(seed)
+        cropped = E.crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0)
+        rows = cropped.build_track().values.shape[0]
+        assert rows <= bound, (seed, rows, bound)
+    # The bound is not wasteful either: the longest of these lines fills most of it.
+    assert rows > 0.9 * bound
+    env.close()

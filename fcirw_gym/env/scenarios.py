@@ -330,6 +330,13 @@ def _round10(x: float) -> float:
     return float(max(10.0, 10.0 * round(x / 10.0)))
 
 
+def transition_length_m(speed_mps: float, cant_mm: float) -> float:
+    """A random line's transition [m] into or out of a curve of cant cant_mm [mm] run at
+    speed_mps [m/s]: long enough for a cant rate of at most MAX_CANT_RATE_MMS, at least 40 m, on
+    a multiple of 10 m (increasing in both arguments)."""
+    return _round10(max(40.0, speed_mps * cant_mm / MAX_CANT_RATE_MMS))
+
+
 def scenario_from_seed(
     seed: int,
     duration_s: float = RANDOM_DURATION_S,
@@ -363,7 +370,7 @@ def scenario_from_seed(
         deficiency = rng.uniform(0.0, MAX_CANT_DEFICIENCY_MM)
         cant = float(np.clip(equilibrium_cant_mm(v, radius) - deficiency, 0.0, MAX_CANT_MM))
         cant = float(round(cant))
-        trans = _round10(max(40.0, v * cant / MAX_CANT_RATE_MMS))
+        trans = transition_length_m(v, cant)
         arc = _round10(rng.uniform(100.0, 400.0))
         direction = "left" if rng.random() < 0.5 else "right"
         sections += [_t(trans), _c(radius, arc, cant, direction), _t(trans)]
