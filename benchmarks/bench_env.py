@@ -32,6 +32,7 @@ import numpy as np
 import fcirw_gym  # noqa: F401  (registers the ids)
 
 MODES = {"per_wheelset": "FCIRW-v0", "per_bogie": "FCIRW-PerBogie-v0", "shared": "FCIRW-Shared-v0"}
+DEFAULT_MODE = "per_wheelset"  # FCIRW-v0's; the one compared with HalfCheetah-v5
 BATCHES = (1, 8, 64, 256)
 
 
@@ -151,23 +152,33 @@ def _median(rows: list[dict[str, float]]) -> dict[str, float]:
     return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
 
 
-def run(single_steps: int = 6000, vector_steps: int = 100, repeat: int = 3) -> dict[str, Any]:
+def run(single_steps: int = 6000, vector_steps: int = 100, repeat: int = 5) -> dict[str, Any]:
     """Measure and return {"single": {mode: steps/s}, "vector": {cars: car-steps/s},
     "half_cheetah": steps/s or None, "ratios": {...}} (medians of ``repeat`` interleaved rounds)
     plus "single_step_only" {mode: steps/s without resets} and "split" {name: {physics_us,
     overhead_us}} (per step). single_steps 6000 spans about four random episodes (~1500 steps
-    each), so a round's share of resets no longer hangs on whether it holds one or two."""
+    each), so a round's share of resets no longer hangs on whether it holds one or two.
+
+    In every round HalfCheetah-v5 runs as many steps right after the default mode's window, and
+    ``ratios["single_over_half_cheetah"]`` is the median of the rounds' ratios of those two
+    adjacent windows: this machine's speed moves by up to 2x within seconds (16 adjacent pairs
+    of ~0.2 s: single env 13,265-26,024 steps/s, HalfCheetah 12,258-23,587, their ratio
+    0.97-1.74), more than a ratio of medians taken seconds apart can absorb."""
     singles: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
     vectors: dict[int, list[dict[str, float]]] = {n: [] for n in BATCHES}
     hcs: list[float] = []
+    paired: list[tuple[float, float]] = []  # (single / HalfCheetah, step-only / HalfCheetah)
     CLOCK.install()
     try:
         for _ in range(max(1, repeat)):
             for m, i in MODES.items():
                 singles[m].append(_single(i, single_steps))
-            h = _half_cheetah(single_steps * 5)
-            if h is not None:
-                hcs.append(h)
+                if m == DEFAULT_MODE:
+                    h = _half_cheetah(single_steps)
+                    if h is not None:
+                        hcs.append(h)
+                        s = singles[m][-1]
+                        paired.append((s["rate"] / h, s["step_only"] / h))
             for n in BATCHES:
                 vectors[n].append(_vector(n, max(10, vector_steps // max(1, n // 64))))
     finally:
@@ -193,12 +204,12 @@ def run(single_steps: int = 6000, vector_steps: int = 100, repeat: int = 3) -> d
     }
     hc = out["half_cheetah"]
     ratios: dict[str, float] = {}
-    base = out["single"]["per_wheelset"]
+    base = out["single"][DEFAULT_MODE]
     for n, r in out["vector"].items():
         ratios[f"vector_{n}_over_single"] = r / base
     if hc:
-        ratios["single_over_half_cheetah"] = base / hc
-        ratios["single_step_only_over_half_cheetah"] = out["single_step_only"]["per_wheelset"] / hc
+        ratios["single_over_half_cheetah"] = float(np.median([p[0] for p in paired]))
+        ratios["single_step_only_over_half_cheetah"] = float(np.median([p[1] for p in paired]))
         for n, r in out["vector"].items():
             ratios[f"vector_{n}_over_half_cheetah"] = r / hc
     out["ratios"] = ratios

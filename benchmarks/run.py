@@ -85,7 +85,10 @@ def run(quick: bool = False, skip: tuple[str, ...] = ()) -> dict[str, Any]:
         env_rate = e["modes"].get("per_wheelset")
         out["env_steps_per_s"] = env_rate
         out["halfcheetah_steps_per_s"] = e["halfcheetah"]
-        out["env_vs_halfcheetah_ratio"] = (
+        # bench_env's median of adjacent windows' ratios when it has one (its run()), else the
+        # ratio of the two rates.
+        paired = (e.get("raw") or {}).get("ratios", {}).get("single_over_half_cheetah")
+        out["env_vs_halfcheetah_ratio"] = paired or (
             env_rate / e["halfcheetah"] if env_rate and e["halfcheetah"] else None
         )
     if "vector" not in skip:
@@ -125,7 +128,8 @@ def table(r: dict[str, Any]) -> str:
         f"({_f(r.get('simulator_cpu_real_time_factor'), '{:.1f}x')} per CPU s) | >= 500x |",
         f"| single env steps/s (per_wheelset) | {_f(r.get('env_steps_per_s'))} | >= HalfCheetah |",
         f"| HalfCheetah-v5 steps/s | {_f(r.get('halfcheetah_steps_per_s'))} | |",
-        f"| env / HalfCheetah | {_f(r.get('env_vs_halfcheetah_ratio'), '{:.3f}')} | >= 1 |",
+        f"| env / HalfCheetah (median of adjacent windows' ratios) | "
+        f"{_f(r.get('env_vs_halfcheetah_ratio'), '{:.3f}')} | >= 1 |",
         f"| vector env steps/s, 64 cars, all cores (whole episode cycles, resets included) "
         f"| {_f(r.get('vector_env_steps_per_s'))} | >= 50,000 |",
     ]
