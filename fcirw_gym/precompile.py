@@ -141,7 +141,7 @@ def _env() -> None:
     r = E.resolve({})
     rng = np.random.default_rng(0)
     sc = E.draw_scenario(r, rng)
-    E.track_for(E.crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0))
+    E.track_for(E.crop_sections(sc, E.episode_reach_m(r, sc.speed, sc.duration_s)))
     # The environments' post-processing on two cars of zeros: the same array types (dtype,
     # dimensions, layout) as their real calls, so these compiled kernels are the ones used.
     n = 2

@@ -118,13 +118,11 @@ def test_track_stack_holds_the_longest_random_line() -> None:
     lengths = []
     for seed in range(2000):
         sc = scenario_from_seed(seed)
-        cropped = E.crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0)
-        lengths.append((sum(float(s["length_m"]) for s in cropped.sections), seed))
-    for _, seed in sorted(lengths)[-3:]:
-        sc = scenario_from_seed(seed)
-        cropped = E.crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0)
+        cropped = E.crop_sections(sc, E.episode_reach_m(r, sc.speed, sc.duration_s))
+        lengths.append((sum(float(s["length_m"]) for s in cropped.sections), seed, cropped))
+    for _, _, cropped in sorted(lengths, key=lambda t: t[:2])[-3:]:
         rows = cropped.build_track().values.shape[0]
-        assert rows <= bound, (seed, rows, bound)
+        assert rows <= bound, (cropped.name, rows, bound)
     # The bound is not wasteful either: the longest of these lines fills most of it.
     assert rows > 0.9 * bound
     env.close()

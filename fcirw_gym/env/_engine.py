@@ -449,17 +449,29 @@ _TRACKS: OrderedDict[str, Track] = OrderedDict()
 _TRACK_CACHE_SIZE = 64
 
 
+#: Length [m] the cut keeps of the section after a transition that straddles the reach.
+CROP_TAIL_M = 1.0
+
+
+def episode_reach_m(r: Resolved, speed_mps: float, duration_s: float) -> float:
+    """Distance [m] from the start that the leading wheelset (9 m ahead of the car centre) and
+    the preview can reach in an episode at speed_mps [m/s] for duration_s [s], plus margin: where
+    make_car crops the line."""
+    return speed_mps * duration_s + r.s.preview_distance + 50.0
+
+
 def crop_sections(scenario: Scenario, reach_m: float) -> Scenario:
     """The scenario with its section list cut where no wheelset or preview can reach in the
-    episode (reach_m from the start): a 20 km line in a 10 s episode must not sample 20 km.
-    A cut never ends the list on a transition (the cut falls on the next section instead)."""
+    episode (reach_m from the start, ``episode_reach_m``): a 20 km line in a 10 s episode must
+    not sample 20 km. A cut never ends the list on a transition (the cut falls on the next
+    section instead, kept for CROP_TAIL_M), so a line can run past reach_m by a transition."""
     secs: list[dict[str, Any]] = []
     s = 0.0
     for sec in scenario.sections:
         secs.append(dict(sec))
         s += float(sec["length_m"])
         if s >= reach_m and sec["type"] != "transition":
-            secs[-1]["length_m"] = max(float(sec["length_m"]) - (s - reach_m), 1.0)
+            secs[-1]["length_m"] = max(float(sec["length_m"]) - (s - reach_m), CROP_TAIL_M)
             break
     if len(secs) == len(scenario.sections) and s <= reach_m:
         return scenario
@@ -520,8 +532,7 @@ def make_car(r: Resolved, rng: np.random.Generator) -> Car:
     """Draw and build the next episode's car (all randomness from rng, in a fixed order)."""
     sc = draw_scenario(r, rng)
     veh = vehicle_for(r, sc)
-    # Reach of the leading wheelset (9 m ahead of the car centre) and of the preview, plus margin.
-    trk = track_for(crop_sections(sc, sc.speed * sc.duration_s + r.s.preview_distance + 50.0))
+    trk = track_for(crop_sections(sc, episode_reach_m(r, sc.speed, sc.duration_s)))
     v = sc.speed
     offsets = 0.0
     if r.s.initial_offset_mm > 0.0:

@@ -141,12 +141,12 @@ class FCIRWVectorEnv(VectorEnv):
 
         dur = self._r.s.duration_s if self._r.s.duration_s is not None else 15.0
         v_max = max(RANDOM_SPEED_KMH[1], self._r.s.speed_kmh or 0.0) / 3.6
-        reach = v_max * dur + self._r.s.preview_distance + 50.0  # make_car's crop
-        # The crop keeps a transition that straddles the reach whole, and 1 m of the section
-        # after it (E.crop_sections): up to the longest transition more (350 m at 350 km/h;
-        # 0.8 % of random lines need more than the reach alone, and growing the stack of 64
-        # cars took 0.16 s).
-        reach += transition_length_m(v_max, MAX_CANT_MM) + 1.0
+        # The crop keeps a transition that straddles the reach whole, and CROP_TAIL_M of the
+        # section after it (E.crop_sections): up to the longest transition more (350 m at 350
+        # km/h; 0.8 % of random lines need more than the reach alone, and growing the stack of
+        # 64 cars took 0.16 s).
+        reach = (E.episode_reach_m(self._r, v_max, dur) + transition_length_m(v_max, MAX_CANT_MM)
+                 + E.CROP_TAIL_M)  # fmt: skip
         # Scenario.build_track: 0.1 m grid, 20 m lead-in, 50 m lead-out.
         return int(np.ceil((reach + 20.0 + 50.0) / 0.1)) + 8
 
