@@ -16,8 +16,9 @@ scenario or a ``.json``/``.toml`` scenario file (then ``--episodes`` repeats it 
 
 Metrics per episode (definitions in docs/agents.md): combined cost (= minus the episode reward),
 wear energy per km [kJ/km], RMS and peak wheelset lateral displacement [mm], peak Y/Q, share of
-time in flange contact, friction-pair energy [kJ], hunting (0/1), terminated (0/1). Each is
-summarised over episodes by its mean and a 95 % t-interval.
+time in flange contact, friction-pair energy [kJ], lateral motion (the displacement band-passed
+1-10 Hz, RMS) [mm], hunting (0/1), terminated (0/1). Each is summarised over episodes by its
+mean and a 95 % t-interval.
 
 ``--per-line`` also sweeps the constant forces (``SWEEP_FORCES`` and N0) on the evaluation lines
 themselves and reports each policy's per-line relative cost: the mean over lines of its episode
@@ -78,6 +79,7 @@ METRICS: dict[str, tuple[str, str, bool]] = {
     "yq_peak": ("peak Y/Q", "-", True),
     "flange_share": ("time in flange contact", "-", True),
     "friction_kj": ("friction-pair energy", "kJ", True),
+    "y_band_rms_mm": ("lateral motion, 1-10 Hz RMS", "mm", True),
     "hunting": ("hunting", "share", True),
     "terminated": ("terminated", "share", True),
     "cost_wear": ("wear cost", "-", True),
@@ -86,7 +88,7 @@ METRICS: dict[str, tuple[str, str, bool]] = {
 }
 TABLE_METRICS = (
     "cost", "wear_kj_per_km", "y_rms_mm", "y_peak_mm", "yq_peak", "flange_share",
-    "friction_kj", "hunting", "terminated",
+    "friction_kj", "y_band_rms_mm", "hunting", "terminated",
 )  # fmt: skip
 
 
@@ -201,6 +203,25 @@ class EpisodeResult:
     traces: dict[str, list[Any]] = field(default_factory=dict)
 
 
+def hunting_band_passed(
+    y: np.ndarray, dt: float, band: tuple[float, float] = HUNTING_BAND_HZ
+) -> np.ndarray | None:
+    """y (n, n_wheelsets) [m] sampled every dt [s], band-passed to ``band`` (4th-order
+    Butterworth, zero phase; the upper edge capped at 0.45 of the sampling rate); None when
+    the record is shorter than three periods of the band's low edge (too short to tell)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    fs = 1.0 / dt
+    hi = min(band[1], 0.45 * fs)
+    if y.shape[0] < int(3 * fs / band[0]):
+        return None
+    sos = butter(4, [band[0], hi], btype="bandpass", fs=fs, output="sos")
+    return sosfiltfilt(sos, y, axis=0)
+
+
 def hunting_detected(
     y: np.ndarray,
     dt: float,
@@ -210,26 +231,19 @@ def hunting_detected(
 ) -> bool:
     """Sustained oscillation of any wheelset's lateral displacement.
 
-    y: (n, n_wheelsets) [m] sampled every dt [s]. The signal is band-passed (4th-order
-    Butterworth, zero phase) to ``band``; its amplitude envelope is sqrt(2) times the RMS over a
-    moving window of one period of the band's low edge (1 s). Hunting: the envelope stays above
-    ``amplitude`` for at least ``min_duration`` without a break.
+    y: (n, n_wheelsets) [m] sampled every dt [s]. The signal is band-passed
+    (:func:`hunting_band_passed`) to ``band``; its amplitude envelope is sqrt(2) times the RMS
+    over a moving window of one period of the band's low edge (1 s). Hunting: the envelope
+    stays above ``amplitude`` for at least ``min_duration`` without a break.
     """
-    from scipy.signal import butter, sosfiltfilt
-
-    y = np.asarray(y, dtype=float)
-    if y.ndim == 1:
-        y = y[:, None]
+    yb = hunting_band_passed(y, dt, band)
+    if yb is None:
+        return False
     fs = 1.0 / dt
-    hi = min(band[1], 0.45 * fs)
-    if y.shape[0] < int(3 * fs / band[0]):
-        return False  # too short to tell
-    sos = butter(4, [band[0], hi], btype="bandpass", fs=fs, output="sos")
-    yb = sosfiltfilt(sos, y, axis=0)
     win = max(1, int(round(fs / band[0])))
     kernel = np.ones(win) / win
     need = int(math.ceil(min_duration / dt))
-    for j in range(y.shape[1]):
+    for j in range(yb.shape[1]):
         env = np.sqrt(2.0 * np.convolve(yb[:, j] ** 2, kernel, mode="same"))
         over = env > amplitude
         run = 0
@@ -238,6 +252,12 @@ def hunting_detected(
             if run >= need:
                 return True
     return False
+
+
+def _band_rms_mm(y: np.ndarray, dt: float) -> float:
+    """RMS over time and wheelsets of the hunting-band lateral motion [mm] (0 if too short)."""
+    yb = hunting_band_passed(y, dt)
+    return 0.0 if yb is None else float(np.sqrt(np.mean(yb**2)) * 1e3)
 
 
 def run_episode(
@@ -296,6 +316,7 @@ def run_episode(
             "yq_peak": float(np.max(yq)),
             "flange_share": float(np.mean(flange)),
             "friction_kj": float(np.sum(fric_p) * period / 1e3),
+            "y_band_rms_mm": _band_rms_mm(y_arr, period),
             "hunting": float(hunting_detected(y_arr, period)),
             "terminated": float(terminated),
             "distance_km": dist_km,
@@ -743,7 +764,9 @@ def comparison_table(
     reference: str | None = None,
 ) -> str:
     """Markdown table: one row per policy, mean ± 95 % CI per metric; with a reference policy,
-    a column of the combined cost's change against it."""
+    a column of the combined cost's change against it. A metric some summary lacks (results
+    saved before it was measured) is left out."""
+    metrics = [m for m in metrics if all(m in s for s in summaries.values())]
     head = ["policy"] + [
         f"{METRICS[m][0]} [{METRICS[m][1]}]" if METRICS[m][1] != "-" else METRICS[m][0]
         for m in metrics

@@ -7,6 +7,8 @@
   ends read from ``dones`` and ``infos[i]["TimeLimit.truncated"]``). The training puts them
   above ``VecMonitor``, so logged episode rewards and the evaluation callback's mean reward
   stay the environment's own; rewards leave as float32, as SB3's VecEnvs hand them over.
+- :class:`VecLateralMotionPenalty`: the training's stability shaping
+  (:class:`agents.wrappers.LateralMotionFilter`), from ``infos[i]["y_rel"]``.
 - :class:`AtomicCheckpointCallback`: checkpoints under SB3's documented names
   (:func:`checkpoint_files`), each written to a temporary name and renamed.
 
@@ -27,12 +29,19 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from agents.policies import Policy, residual_action
-from agents.wrappers import FairTerminationLedger
+from agents.wrappers import (
+    MOTION_BAND_HZ,
+    MOTION_LIMIT_M,
+    MOTION_WINDOW_S,
+    FairTerminationLedger,
+    LateralMotionFilter,
+)
 
 __all__ = [
     "AtomicCheckpointCallback",
     "CheckpointFiles",
     "VecFairTermination",
+    "VecLateralMotionPenalty",
     "VecResidualAction",
     "checkpoint_files",
     "parse_checkpoint",
@@ -117,6 +126,55 @@ class VecFairTermination(_PicklableVecEnvWrapper):
                 infos[i]["fair_termination_cost"] = -extra
             led.clear(i)
         return obs, rew.astype(np.float32), done, infos
+
+
+class VecLateralMotionPenalty(_PicklableVecEnvWrapper):
+    """Subtract each sub-env's lateral-motion penalty (:class:`LateralMotionFilter`: the
+    amplitude of the wheelsets' displacement band-passed to the hunting band, causally, above
+    a stability limit) from its reward; the
+    penalty goes to ``infos[i]["lateral_motion_penalty"]``. The sub-envs' infos must carry
+    ``"y_rel"`` (the native adapter: ``info_keys`` with "y_rel"). A finished episode's filter
+    restarts from rest.
+
+    Args:
+        venv: the VecEnv.
+        control_period: the environment's control period [s].
+        weight, band_hz, limit_m, window_s: see :class:`LateralMotionFilter`.
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        control_period: float,
+        weight: float,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        limit_m: float = MOTION_LIMIT_M,
+        window_s: float = MOTION_WINDOW_S,
+    ) -> None:
+        super().__init__(venv)
+        self.filter = LateralMotionFilter(
+            self.num_envs, control_period, weight, band_hz, limit_m, window_s
+        )
+
+    def reset(self) -> Any:
+        self.filter.clear()
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        obs, rew, done, infos = self.venv.step_wait()
+        try:
+            y = np.stack([np.asarray(info["y_rel"], dtype=np.float64) for info in infos])
+        except KeyError:
+            raise KeyError(
+                "VecLateralMotionPenalty needs infos[i]['y_rel']: build the native VecEnv with "
+                "info_keys including 'y_rel'"
+            ) from None
+        pen = self.filter.penalty(y)
+        for i, info in enumerate(infos):
+            info["lateral_motion_penalty"] = float(pen[i])
+        self.filter.clear(np.nonzero(done)[0])
+        rew = (np.asarray(rew, dtype=np.float64) - pen).astype(np.float32)
+        return obs, rew, done, infos
 
 
 # ---------------------------------------------------------------------------------------------

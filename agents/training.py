@@ -53,7 +53,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 #: Keys of a config file that are not algorithm hyperparameters.
 SPECIAL_KEYS = ("algo", "n_timesteps", "n_envs", "env_kwargs", "normalize", "policy",
                 "eval_freq", "eval_episodes", "checkpoint_freq", "vec_env", "fair_termination",
-                "seed", "device", "residual")  # fmt: skip
+                "seed", "device", "residual", "motion_penalty")  # fmt: skip
 #: Environment settings of every run unless the config overrides them: FCIRW-Service-v0's (the
 #: service fleet and the benchmark actuator, fcirw_gym.env.registration.BENCHMARK_SETTINGS).
 DEFAULT_ENV: dict[str, Any] = {
@@ -163,6 +163,11 @@ class TrainConfig:
     #: residual learning: {"base": "heuristic"|"passive", "scale": s}; the agent's action a is
     #: applied as clip(base(obs) + s * a); None: the agent commands the forces directly
     residual: dict[str, Any] | None = None
+    #: stability shaping during training only: {"weight": w} and optionally "band_hz",
+    #: "limit_m", "window_s" charge each step w * mean_j max(a_j / limit - 1, 0), a_j the
+    #: amplitude of wheelset j's band-passed lateral motion (agents.wrappers.
+    #: LateralMotionFilter); the evaluation's cost is unchanged. None: off
+    motion_penalty: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -173,6 +178,8 @@ class TrainConfig:
                 raise ValueError(f"{name} = {v!r} is not allowed: must be a positive int")
         if self.vec_env not in ("auto", "native", "dummy"):
             raise ValueError(f"vec_env = {self.vec_env!r}; valid: auto, native, dummy")
+        if self.motion_penalty is not None:
+            motion_filter(self, 1)  # checks the keys and values now, not at the first step
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -218,7 +225,7 @@ def apply_zoo_dict(cfg: TrainConfig, data: Mapping[str, Any]) -> TrainConfig:
             if not isinstance(v, Mapping):
                 raise ValueError("env_kwargs must be a table/object of FCIRWEnv settings")
             d["env"] = {**d["env"], **v}
-        elif k == "residual":
+        elif k in ("residual", "motion_penalty"):
             d[k] = dict(v) if v else None
         elif k in ("normalize", "fair_termination"):
             d[k] = bool(v)
@@ -293,6 +300,48 @@ def residual_wrapper(venv: Any, cfg: TrainConfig) -> Any:
     return VecResidualAction(venv, base, scale)
 
 
+def control_period_of(cfg: TrainConfig) -> float:
+    """The control period [s] of cfg's environment."""
+    return float(cfg.env.get("control_period", 0.01))
+
+
+def motion_filter(cfg: TrainConfig, num_envs: int) -> Any:
+    """The :class:`agents.wrappers.LateralMotionFilter` of cfg.motion_penalty (errors name
+    the key and the value)."""
+    from agents.wrappers import (
+        MOTION_BAND_HZ,
+        MOTION_LIMIT_M,
+        MOTION_WINDOW_S,
+        LateralMotionFilter,
+    )
+
+    spec = cfg.motion_penalty
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"motion_penalty = {spec!r} must be a table (weight, ...) or None")
+    allowed = {"weight", "band_hz", "limit_m", "window_s"}
+    bad = sorted(set(spec) - allowed)
+    if bad or "weight" not in spec:
+        raise ValueError(
+            f"motion_penalty = {dict(spec)!r}: needs 'weight'; allowed keys {sorted(allowed)}"
+        )
+    band = spec.get("band_hz", MOTION_BAND_HZ)
+    return LateralMotionFilter(
+        num_envs, control_period_of(cfg), spec["weight"],
+        tuple(band) if isinstance(band, (list, tuple)) else band,
+        spec.get("limit_m", MOTION_LIMIT_M), spec.get("window_s", MOTION_WINDOW_S),
+    )  # fmt: skip
+
+
+def motion_penalty_wrapper(venv: Any, cfg: TrainConfig) -> Any:
+    """``VecLateralMotionPenalty`` of cfg.motion_penalty (see TrainConfig.motion_penalty)."""
+    from agents.sb3_wrappers import VecLateralMotionPenalty
+
+    f = motion_filter(cfg, venv.num_envs)
+    return VecLateralMotionPenalty(
+        venv, control_period_of(cfg), f.weight, f.band_hz, f.limit_m, f.window_s
+    )
+
+
 class ScenarioListEnv:
     """A gymnasium Env cycling through a fixed list of scenarios, one per reset (evaluation)."""
 
@@ -352,9 +401,10 @@ def make_train_env(cfg: TrainConfig) -> Any:
     if kind == "auto":
         kind = "native" if native_vec_available() else "dummy"
     if kind == "native":
-        from fcirw_gym.env.sb3 import make_sb3_vec_env
+        from fcirw_gym.env.sb3 import DEFAULT_INFO_KEYS, make_sb3_vec_env
 
-        venv = make_sb3_vec_env(cfg.n_envs, **env_kw)
+        keys = DEFAULT_INFO_KEYS + (("y_rel",) if cfg.motion_penalty else ())
+        venv = make_sb3_vec_env(cfg.n_envs, info_keys=keys, **env_kw)
     else:
         from fcirw_gym.env import FCIRWEnv
 
@@ -363,6 +413,8 @@ def make_train_env(cfg: TrainConfig) -> Any:
     venv = VecMonitor(venv)
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
+    if cfg.motion_penalty:
+        venv = motion_penalty_wrapper(venv, cfg)
     if cfg.fair_termination:
         venv = fair_termination_wrapper(venv, max_steps_of(cfg))
     if cfg.normalize:
@@ -382,18 +434,41 @@ def max_steps_of(cfg: TrainConfig) -> int:
     return episode_steps(dur, period)
 
 
+#: Most validation environments stepped side by side (one policy call for all of them).
+EVAL_ENVS_MAX = 16
+
+
+def spread_episodes(items: Sequence[Any], max_envs: int) -> list[list[Any]]:
+    """items in order over min(len(items), max_envs) environments, env i getting the
+    ``(len(items) + i) // n_envs`` episodes SB3's ``evaluate_policy`` runs on it."""
+    n_envs = max(1, min(int(max_envs), len(items)))
+    parts, start = [], 0
+    for i in range(n_envs):
+        count = (len(items) + i) // n_envs
+        parts.append(list(items[start : start + count]))
+        start += count
+    return parts
+
+
 def make_eval_env(cfg: TrainConfig, episodes: int) -> Any:
-    """The validation VecEnv: the first ``episodes`` validation tracks, cycled."""
+    """The validation VecEnv: the first ``episodes`` validation tracks, each run once.
+
+    The tracks are spread over up to EVAL_ENVS_MAX environments stepped side by side, in the
+    numbers SB3's ``evaluate_policy`` asks of each (``(episodes + i) // n_envs``), so one
+    policy call serves all of them.
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     env = env_config_for(cfg)
     scen = [sc for sc, _ in scenario_set("validation", episodes, fleet_of(env))]
-    lst = ScenarioListEnv(scen, env_config_for(cfg))
+    lists = [ScenarioListEnv(part, env) for part in spread_episodes(scen, EVAL_ENVS_MAX)]
     # The same wrapper chain as the training env (SB3 syncs VecNormalize level by level); the
     # episode rewards evaluate_policy reads come from VecMonitor: the environment's own reward.
-    venv = VecMonitor(DummyVecEnv([lst.make]))
+    venv = VecMonitor(DummyVecEnv([lst.make for lst in lists]))
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
+    if cfg.motion_penalty:
+        venv = motion_penalty_wrapper(venv, cfg)
     if cfg.fair_termination:
         venv = fair_termination_wrapper(venv, max_steps_of(cfg))
     if cfg.normalize:

@@ -9,6 +9,10 @@ by name.
 - :class:`FairTermination` / :class:`FairTerminationVector`: at a termination (a derailment-risk
   stop, not a truncation at the time limit) the reward is charged the cost the episode would
   still have incurred, so that ending an episode early never pays.
+- :class:`LateralMotionPenalty`: training-only shaping that charges the wheelsets' lateral
+  *motion* above a stability limit (the amplitude of their displacement band-passed to the
+  hunting band, causally), so an agent is taught not to buy a smaller curving offset with a
+  sustained oscillation (docs/agents.md, "Stability shaping").
 
 The first of each pair wraps a single ``gymnasium.Env`` (``FCIRWEnv``), the second a
 ``gymnasium.vector.VectorEnv`` (``FCIRWVectorEnv``, either autoreset mode). Stable-Baselines3's
@@ -36,6 +40,8 @@ from agents.policies import Policy, make_base_policy, residual_action
 __all__ = [
     "FairTermination",
     "FairTerminationVector",
+    "LateralMotionFilter",
+    "LateralMotionPenalty",
     "ResidualAction",
     "ResidualActionVector",
     "episode_steps",
@@ -75,6 +81,108 @@ class FairTerminationLedger:
     def charge(self, i: int) -> float:
         """The extra reward of env i terminating now (see :func:`fair_termination_extra`)."""
         return fair_termination_extra(self.ret[i], int(self.steps[i]), self.max_steps)
+
+
+#: Band [Hz] of the lateral-motion penalty: the hunting band of agents.evaluate.
+MOTION_BAND_HZ = (1.0, 10.0)
+#: Amplitude [m] above which the band-passed motion is charged: two thirds of the evaluation's
+#: hunting amplitude (3 mm), so the agent is taught to stay clear of it.
+MOTION_LIMIT_M = 0.002
+#: Averaging time [s] of the amplitude envelope: one period of the band's low edge, as in the
+#: evaluation's hunting detection.
+MOTION_WINDOW_S = 1.0
+
+
+class LateralMotionFilter:
+    """The lateral-motion penalty's arithmetic: per env and wheelset, a causal band-pass of the
+    lateral displacement y to the hunting band, its amplitude envelope
+    a = sqrt(2 <y_band^2>) (<.>: an exponential moving mean over ``window_s``), and the penalty
+    ``weight * mean_j max(a_j / limit_m - 1, 0)`` per step.
+
+    A stability limit, not a price on all motion: below ``limit_m`` (irregularity-driven
+    motion, a quasi-static curving offset, which the band-pass removes) nothing is charged; a
+    sustained oscillation of amplitude A > limit costs ``weight * (A / limit - 1)`` per step
+    and wheelset (mean over wheelsets). The band-pass is a 2nd-order Butterworth
+    (``scipy.signal.butter``, second-order sections) sampled at the control period. Units: y
+    [m], period [s], band [Hz].
+
+    Args:
+        num_envs: sub-environments (>= 1).
+        control_period: the environment's control period [s] (> 0).
+        weight: the penalty's weight in reward units per step (finite, >= 0).
+        band_hz: (low, high) pass band [Hz], 0 < low < high < half the control rate.
+        limit_m: the amplitude [m] above which motion is charged (> 0).
+        window_s: the envelope's averaging time [s] (>= the control period).
+        n_wheelsets: wheelsets per car (4).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        weight: float,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        limit_m: float = MOTION_LIMIT_M,
+        window_s: float = MOTION_WINDOW_S,
+        n_wheelsets: int = 4,
+    ) -> None:
+        from scipy.signal import butter
+
+        self.num_envs = _positive_int("num_envs", num_envs)
+        self.n_wheelsets = _positive_int("n_wheelsets", n_wheelsets)
+        period = float(control_period)
+        if not (math.isfinite(period) and period > 0.0):
+            raise ValueError(f"control_period = {control_period!r} must be finite and > 0 (s)")
+        w = float(weight)
+        if not (math.isfinite(w) and w >= 0.0):
+            raise ValueError(f"weight = {weight!r} must be finite and >= 0")
+        try:
+            lo, hi = (float(b) for b in band_hz)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"band_hz = {band_hz!r} must be two frequencies (low, high) in Hz"
+            ) from None
+        nyquist = 0.5 / period
+        if not (0.0 < lo < hi < nyquist):
+            raise ValueError(
+                f"band_hz = {band_hz!r} must satisfy 0 < low < high < {nyquist:g} Hz "
+                f"(half the control rate)"
+            )
+        lim = float(limit_m)
+        if not (math.isfinite(lim) and lim > 0.0):
+            raise ValueError(f"limit_m = {limit_m!r} must be finite and > 0 (m)")
+        win = float(window_s)
+        if not (math.isfinite(win) and win >= period):
+            raise ValueError(
+                f"window_s = {window_s!r} must be finite and >= the control period {period:g} s"
+            )
+        self.weight, self.band_hz, self.limit_m, self.window_s = w, (lo, hi), lim, win
+        self.sos = butter(2, [lo, hi], btype="bandpass", fs=1.0 / period, output="sos")
+        self._alpha = period / win
+        self.zi = np.zeros((self.sos.shape[0], 2, self.num_envs, self.n_wheelsets))
+        self.mean_square = np.zeros((self.num_envs, self.n_wheelsets))
+
+    def clear(self, idx: Any = slice(None)) -> None:
+        """Forget the history of env(s) idx (a new episode starts from rest)."""
+        self.zi[:, :, idx, :] = 0.0
+        self.mean_square[idx, :] = 0.0
+
+    def amplitude(self) -> np.ndarray:
+        """The current amplitude envelopes a [m], (num_envs, n_wheelsets)."""
+        return np.sqrt(2.0 * self.mean_square)
+
+    def penalty(self, y_rel: np.ndarray) -> np.ndarray:
+        """Feed one control step's displacements y_rel (num_envs, n_wheelsets) [m]; returns
+        each env's penalty (num_envs,), >= 0 (non-finite displacements count as 0: the
+        environment's own termination handles a blow-up)."""
+        from scipy.signal import sosfilt
+
+        y = np.asarray(y_rel, dtype=np.float64).reshape(1, self.num_envs, self.n_wheelsets)
+        y = np.where(np.isfinite(y), y, 0.0)
+        yb, self.zi = sosfilt(self.sos, y, axis=0, zi=self.zi)
+        self.mean_square += self._alpha * (yb[0] ** 2 - self.mean_square)
+        excess = np.maximum(self.amplitude() / self.limit_m - 1.0, 0.0)
+        return self.weight * np.mean(excess, axis=1)
 
 
 def _positive_int(name: str, v: Any) -> int:
@@ -252,6 +360,39 @@ class FairTermination(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray
             reward = float(reward) + extra
             info = {**info, "fair_termination_cost": -extra}
         return obs, reward, terminated, truncated, info
+
+
+class LateralMotionPenalty(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Training-only shaping: subtract :class:`LateralMotionFilter`'s penalty from each step's
+    reward, computed from ``info["y_rel"]`` (the wheelsets' true lateral displacement); the
+    penalty is put in ``info["lateral_motion_penalty"]`` (>= 0, reward units).
+
+    The evaluation's combined cost stays the environment's own reward; this wrapper only
+    changes what the agent is trained on. Args: the env, then :class:`LateralMotionFilter`'s
+    weight, band_hz, limit_m and window_s.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        weight: float,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        limit_m: float = MOTION_LIMIT_M,
+        window_s: float = MOTION_WINDOW_S,
+    ) -> None:
+        super().__init__(env)
+        period = float(env.unwrapped.control_period)
+        self.filter = LateralMotionFilter(1, period, weight, band_hz, limit_m, window_s)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        self.filter.clear()
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: np.ndarray) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        pen = float(self.filter.penalty(np.asarray(info["y_rel"])[None, :])[0])
+        return (obs, float(reward) - pen, terminated, truncated,
+                {**info, "lateral_motion_penalty": pen})  # fmt: skip
 
 
 class FairTerminationVector(VectorWrapper):

@@ -172,10 +172,11 @@ def test_comparison_table_has_every_policy() -> None:
                         "yq_peak",
                         "flange_share",
                         "friction_kj",
+                        "y_band_rms_mm",
                         "hunting",
                         "terminated",
                     ),
-                    range(10),
+                    range(11),
                     strict=True,
                 )
             },
@@ -183,6 +184,11 @@ def test_comparison_table_has_every_policy() -> None:
     ]
     table = comparison_table({"p": summarize(eps), "q": summarize(eps)}, reference="p")
     assert table.count("\n") == 3 and "| q |" in table and "+0.0 %" in table
+    assert "lateral motion" in table
+    for e in eps:
+        del e.metrics["y_band_rms_mm"]  # results saved before the metric existed
+    old = comparison_table({"p": summarize(eps)})
+    assert "lateral motion" not in old and "hunting" in old
 
 
 def test_evaluate_cli_on_a_scenario_file(tmp_path: Path) -> None:
@@ -199,7 +205,7 @@ def test_evaluate_cli_on_a_scenario_file(tmp_path: Path) -> None:
     assert set(pols) == {"passive FCIRW", "heuristic", "constant 8 kN"}
     s = pols["passive FCIRW"]["summary"]
     for k in ("cost", "wear_kj_per_km", "y_rms_mm", "y_peak_mm", "yq_peak", "flange_share",
-              "friction_kj", "hunting"):  # fmt: skip
+              "friction_kj", "y_band_rms_mm", "hunting"):  # fmt: skip
         assert np.isfinite(s[k]["mean"]) and s[k]["ci"] >= 0.0
     assert (tmp_path / "plots" / "traces.png").is_file()
 

@@ -128,3 +128,24 @@ def test_hertz_ellipse_pressure_and_limits():
 def test_hertz_bad_input(args, name):
     with pytest.raises(ValueError, match=name):
         hertz_semi_axes(*args)
+
+
+def test_array_hertz_coefficients_match_the_scalar_solver():
+    """The tables' vectorised solve (scipy.optimize.newton on an array) against the scalar
+    brentq one: 1e-12 relative over wheel-rail curvature ratios 1.001-1e4 (both axis orders,
+    a circle, and near-circles to 1e-9, where q/p is ill-conditioned)."""
+
+    from fcirw_gym.contact.hertz import hertz_coefficients_array
+
+    rng = np.random.default_rng(7)
+    ratio = np.exp(rng.uniform(np.log(1.001), np.log(1e4), 400))
+    base = rng.uniform(0.5, 5.0, 400)
+    cx = np.concatenate([base, base * ratio, [2.0, 2.0]])
+    cy = np.concatenate([base * ratio, base, [2.0, 2.0 * (1 + 1e-6)]])
+    a, b = hertz_coefficients_array(cx, cy)
+    ref = np.array([hertz_coefficients(float(x), float(y)) for x, y in zip(cx, cy, strict=True)])
+    np.testing.assert_allclose(a[:-1], ref[:-1, 0], rtol=1e-12)
+    np.testing.assert_allclose(b[:-1], ref[:-1, 1], rtol=1e-12)
+    np.testing.assert_allclose([a[-1], b[-1]], ref[-1], rtol=1e-9)
+    with pytest.raises(ValueError, match="curv_y_sum"):
+        hertz_coefficients_array(np.array([1.0, 2.0]), np.array([1.0, -2.0]))

@@ -232,12 +232,14 @@ def test_reward_weights_and_info_terms() -> None:
 
 
 def test_derailment_terminates_with_finite_observation() -> None:
-    # Rigid wheelsets at 400 km/h without yaw dampers (the paper's Table 1 suspension alone)
-    # hunt violently: Y/Q limit or the runner's derailment ends it.
+    # Rigid wheelsets at 500 km/h without yaw dampers (the paper's Table 1 suspension alone)
+    # hunt violently and climb the flange within a second. Not 400 km/h: there the hunting
+    # rides the flange at ~9 mm and whether it climbs within 15 s turns on the last bits of
+    # the contact table (a 1e-14 change of its Hertz columns flipped it).
     table1 = VehicleParams(yaw_damper_c=0.0, secondary_lateral_damper_c=0.0)
     env = FCIRWEnv(
         scenario="paper_critical_speed", wheelset_kind="rigid", yq_duration=10.0,
-        vehicle_params=table1,
+        vehicle_params=table1, speed_kmh=500.0,
     )  # fmt: skip
     env.reset(seed=0)
     for _ in range(1500):

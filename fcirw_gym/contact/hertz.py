@@ -102,12 +102,53 @@ def hertz_semi_axes(
     return ca * s, cb * s
 
 
-def hertz_coefficients_array(curv_x_sum, curv_y_sum, young_modulus, poisson):
-    """Vectorised hertz_coefficients (plain loop; used when building tables)."""
+def hertz_coefficients_array(
+    curv_x_sum: np.ndarray,
+    curv_y_sum: np.ndarray,
+    young_modulus: float = YOUNG_MODULUS_STEEL,
+    poisson: float = POISSON_STEEL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """hertz_coefficients for arrays of curvature sums (same shapes; each element > 0), solved
+    for all elements at once: the axis ratio by ``scipy.optimize.newton`` on an array (secant
+    steps in log(q/p), where the curvature ratio is nearly a power law, ~ (p/q)^1.5). Agrees
+    with the scalar solver within 1e-12 relative for curvature ratios 1.001 to 1e4 (1e-9 near
+    a circle, where q/p is ill-conditioned). Used when building contact tables."""
     cx = np.asarray(curv_x_sum, dtype=float)
     cy = np.asarray(curv_y_sum, dtype=float)
-    out_a = np.empty(cx.shape)
-    out_b = np.empty(cx.shape)
-    for i in np.ndindex(cx.shape):
-        out_a[i], out_b[i] = hertz_coefficients(float(cx[i]), float(cy[i]), young_modulus, poisson)
-    return out_a, out_b
+    if cx.shape != cy.shape:
+        raise ValueError(f"curv_x_sum {cx.shape} and curv_y_sum {cy.shape} must have one shape")
+    for name, c in (("curv_x_sum", cx), ("curv_y_sum", cy)):
+        bad = ~(np.isfinite(c) & (c > 0.0))
+        if np.any(bad):
+            raise ValueError(f"{name}={c[bad].flat[0]!r}: must be a finite curvature sum > 0 (1/m)")
+    if not (young_modulus > 0.0):
+        raise ValueError(f"young_modulus={young_modulus!r}: must be > 0 (Pa)")
+    if not (0.0 <= poisson < 0.5):
+        raise ValueError(f"poisson={poisson!r}: must be within 0 <= poisson < 0.5")
+    from scipy.optimize import newton
+
+    A, B = 0.5 * cx, 0.5 * cy
+    e_star = young_modulus / (2.0 * (1.0 - poisson * poisson))
+    small, large = np.minimum(A, B), np.maximum(A, B)
+    ratio = large / small
+    g = np.ones(ratio.shape)
+    ell = ratio > 1.0 + 1e-10
+    if np.any(ell):
+        log_r = np.log(ratio[ell])
+
+        def residual(u: np.ndarray) -> np.ndarray:
+            gg = np.exp(u)
+            m = 1.0 - gg * gg
+            k, e = ellipk(m), ellipe(m)
+            return np.log((e / (gg * gg) - k) / (k - e)) - log_r
+
+        g[ell] = np.exp(newton(residual, -2.0 / 3.0 * log_r, tol=1e-13, maxiter=100))
+    circle = g >= 1.0 - 1e-9
+    m = 1.0 - g * g
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_ell = (3.0 * (ellipk(m) - ellipe(m)) / (2.0 * math.pi * e_star * m * small)) ** (1 / 3)
+    p_circ = (3.0 / (4.0 * e_star * (A + B))) ** (1.0 / 3.0)
+    p = np.where(circle, p_circ, p_ell)
+    q = g * p
+    # p lies along the smaller curvature.
+    return np.where(A <= B, p, q), np.where(A <= B, q, p)

@@ -21,7 +21,12 @@ import numpy as np
 from numba import njit
 
 from .creep import polach_spin_factor
-from .hertz import POISSON_STEEL, SHEAR_MODULUS_STEEL, YOUNG_MODULUS_STEEL, hertz_coefficients
+from .hertz import (
+    POISSON_STEEL,
+    SHEAR_MODULUS_STEEL,
+    YOUNG_MODULUS_STEEL,
+    hertz_coefficients_array,
+)
 from .kalker import _LN_AB, KALKER_TABLE, kalker_coefficients_nb
 
 R_L, R_R = 0, 1  # rolling radius, m
@@ -206,13 +211,14 @@ def fill_elastic_columns(
     factor can be tabulated.
     """
     ck = np.empty(4)
+    for side in range(2):
+        a, b = hertz_coefficients_array(
+            curv[:, 2 * side], curv[:, 2 * side + 1], young_modulus, poisson
+        )
+        tab[:, A_COEF_L + side] = a
+        tab[:, B_COEF_L + side] = b
     for i in range(tab.shape[0]):
         for side in range(2):
-            a, b = hertz_coefficients(
-                float(curv[i, 2 * side]), float(curv[i, 2 * side + 1]), young_modulus, poisson
-            )
-            tab[i, A_COEF_L + side] = a
-            tab[i, B_COEF_L + side] = b
             shape_columns(tab, i, side, poisson, ck)
 
 
