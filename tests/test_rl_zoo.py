@@ -91,7 +91,7 @@ def test_rl_zoo_short(tmp_path: Path) -> None:
 
 
 def test_rl_zoo_documented_command(tmp_path: Path) -> None:
-    """The documented command as it is, for 4096 steps (8 envs, 15 s lines, 3 validation lines;
+    """The documented command as it is, for 4096 steps (32 envs, 15 s lines, 6 validation lines;
     under a minute here, so not marked slow)."""
     run = zoo_train(tmp_path, "-n", "4096")
     check_run(run, 4096)

@@ -12,8 +12,8 @@
 # otherwise: `--eval-freq -1` turns it off, `--eval-env-kwargs split:"'test'"` moves it to
 # random lines of the held-out split.
 FCIRW-Service-v0:
-  n_timesteps: 1000000
-  n_envs: 8
+  n_timesteps: 4000000
+  n_envs: 32
   policy: MlpPolicy
   # the rewards only: the environment scales its observations itself
   normalize: "{'norm_obs': False, 'norm_reward': True}"
@@ -40,7 +40,7 @@ FCIRW-Service-v0:
         n_eval_episodes: 6
         eval_freq: 100000
         gamma: 0.99
-  n_steps: 256
+  n_steps: 128
   batch_size: 256
   n_epochs: 5
   learning_rate: 0.0003
