@@ -123,7 +123,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                          "whichever comes first)")  # fmt: skip
     ap.add_argument("--train-batch-size", type=_positive_int("--train-batch-size"), default=None,
                     help="env steps per PPO/APPO iteration (default: n_steps x n_envs of the "
-                         "SB3 config, 2048)")  # fmt: skip
+                         "SB3 config, 4096)")  # fmt: skip
     ap.add_argument("--minibatch-size", type=_positive_int("--minibatch-size"), default=None)
     ap.add_argument("--num-epochs", type=_positive_int("--num-epochs"), default=None)
     ap.add_argument("--lr", type=_positive_float("--lr"), default=None, help="learning rate")
