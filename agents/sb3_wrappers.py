@@ -29,13 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from agents.policies import Policy, residual_action
-from agents.wrappers import (
-    MOTION_BAND_HZ,
-    MOTION_LIMIT_M,
-    MOTION_WINDOW_S,
-    FairTerminationLedger,
-    LateralMotionFilter,
-)
+from agents.wrappers import FairTerminationLedger, LateralMotionFilter
 
 __all__ = [
     "AtomicCheckpointCallback",
@@ -138,23 +132,18 @@ class VecLateralMotionPenalty(_PicklableVecEnvWrapper):
 
     Args:
         venv: the VecEnv.
-        control_period: the environment's control period [s].
-        weight, band_hz, limit_m, window_s: see :class:`LateralMotionFilter`.
+        motion_filter: the penalty's arithmetic, one filter row per sub-env
+            (``LateralMotionFilter(venv.num_envs, control_period, weight, ...)``).
     """
 
-    def __init__(
-        self,
-        venv: VecEnv,
-        control_period: float,
-        weight: float,
-        band_hz: tuple[float, float] = MOTION_BAND_HZ,
-        limit_m: float = MOTION_LIMIT_M,
-        window_s: float = MOTION_WINDOW_S,
-    ) -> None:
+    def __init__(self, venv: VecEnv, motion_filter: LateralMotionFilter) -> None:
         super().__init__(venv)
-        self.filter = LateralMotionFilter(
-            self.num_envs, control_period, weight, band_hz, limit_m, window_s
-        )
+        if motion_filter.num_envs != self.num_envs:
+            raise ValueError(
+                f"motion_filter.num_envs = {motion_filter.num_envs} must equal the VecEnv's "
+                f"num_envs = {self.num_envs}"
+            )
+        self.filter = motion_filter
 
     def reset(self) -> Any:
         self.filter.clear()

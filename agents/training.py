@@ -324,10 +324,8 @@ def motion_filter(cfg: TrainConfig, num_envs: int) -> Any:
         raise ValueError(
             f"motion_penalty = {dict(spec)!r}: needs 'weight'; allowed keys {sorted(allowed)}"
         )
-    band = spec.get("band_hz", MOTION_BAND_HZ)
     return LateralMotionFilter(
-        num_envs, control_period_of(cfg), spec["weight"],
-        tuple(band) if isinstance(band, (list, tuple)) else band,
+        num_envs, control_period_of(cfg), spec["weight"], spec.get("band_hz", MOTION_BAND_HZ),
         spec.get("limit_m", MOTION_LIMIT_M), spec.get("window_s", MOTION_WINDOW_S),
     )  # fmt: skip
 
@@ -336,10 +334,7 @@ def motion_penalty_wrapper(venv: Any, cfg: TrainConfig) -> Any:
     """``VecLateralMotionPenalty`` of cfg.motion_penalty (see TrainConfig.motion_penalty)."""
     from agents.sb3_wrappers import VecLateralMotionPenalty
 
-    f = motion_filter(cfg, venv.num_envs)
-    return VecLateralMotionPenalty(
-        venv, control_period_of(cfg), f.weight, f.band_hz, f.limit_m, f.window_s
-    )
+    return VecLateralMotionPenalty(venv, motion_filter(cfg, venv.num_envs))
 
 
 class ScenarioListEnv:
@@ -430,8 +425,7 @@ def max_steps_of(cfg: TrainConfig) -> int:
     from fcirw_gym.env.scenarios import RANDOM_DURATION_S
 
     dur = cfg.env.get("duration_s") or RANDOM_DURATION_S
-    period = float(cfg.env.get("control_period", 0.01))
-    return episode_steps(dur, period)
+    return episode_steps(dur, control_period_of(cfg))
 
 
 #: Most validation environments stepped side by side (one policy call for all of them).

@@ -151,7 +151,9 @@ def test_gym_and_sb3_wrappers_charge_the_same_penalty() -> None:
     plain = FCIRWEnv(**KW)
     single.reset(seed=1)
     plain.reset(seed=1)
-    vec = VecLateralMotionPenalty(DummyVecEnv([lambda: FCIRWEnv(**KW)]), PERIOD, 2.0, limit_m=1e-5)
+    vec = VecLateralMotionPenalty(
+        DummyVecEnv([lambda: FCIRWEnv(**KW)]), LateralMotionFilter(1, PERIOD, 2.0, limit_m=1e-5)
+    )
     vec.seed(1)
     vec.reset()
     total = 0.0
@@ -172,7 +174,9 @@ def test_gym_and_sb3_wrappers_charge_the_same_penalty() -> None:
 def test_sb3_wrapper_needs_y_rel_in_the_infos() -> None:
     from fcirw_gym.env.sb3 import make_sb3_vec_env
 
-    v = VecLateralMotionPenalty(make_sb3_vec_env(2, **KW), PERIOD, 1.0)
+    with pytest.raises(ValueError, match="num_envs"):
+        VecLateralMotionPenalty(make_sb3_vec_env(2, **KW), LateralMotionFilter(3, PERIOD, 1.0))
+    v = VecLateralMotionPenalty(make_sb3_vec_env(2, **KW), LateralMotionFilter(2, PERIOD, 1.0))
     v.reset()
     with pytest.raises(KeyError, match="y_rel"):
         v.step(np.zeros((2, 4), dtype=np.float32))

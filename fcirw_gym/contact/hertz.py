@@ -45,6 +45,13 @@ def _axis_ratio(ratio: float) -> float:
     return brentq(lambda g: _curvature_ratio(g) - ratio, 1e-6, 1.0 - 1e-12, xtol=1e-14, rtol=1e-13)
 
 
+def _check_elastic(young_modulus: float, poisson: float) -> None:
+    if not (young_modulus > 0.0):
+        raise ValueError(f"young_modulus={young_modulus!r}: must be > 0 (Pa)")
+    if not (0.0 <= poisson < 0.5):
+        raise ValueError(f"poisson={poisson!r}: must be within 0 <= poisson < 0.5")
+
+
 def hertz_coefficients(
     curv_x_sum: float,
     curv_y_sum: float,
@@ -62,10 +69,7 @@ def hertz_coefficients(
         raise ValueError(f"curv_x_sum={curv_x_sum!r}: must be a finite curvature sum > 0 (1/m)")
     if not (math.isfinite(curv_y_sum) and curv_y_sum > 0.0):
         raise ValueError(f"curv_y_sum={curv_y_sum!r}: must be a finite curvature sum > 0 (1/m)")
-    if not (young_modulus > 0.0):
-        raise ValueError(f"young_modulus={young_modulus!r}: must be > 0 (Pa)")
-    if not (0.0 <= poisson < 0.5):
-        raise ValueError(f"poisson={poisson!r}: must be within 0 <= poisson < 0.5")
+    _check_elastic(young_modulus, poisson)
     A = 0.5 * curv_x_sum
     B = 0.5 * curv_y_sum
     e_star = young_modulus / (2.0 * (1.0 - poisson * poisson))
@@ -121,10 +125,7 @@ def hertz_coefficients_array(
         bad = ~(np.isfinite(c) & (c > 0.0))
         if np.any(bad):
             raise ValueError(f"{name}={c[bad].flat[0]!r}: must be a finite curvature sum > 0 (1/m)")
-    if not (young_modulus > 0.0):
-        raise ValueError(f"young_modulus={young_modulus!r}: must be > 0 (Pa)")
-    if not (0.0 <= poisson < 0.5):
-        raise ValueError(f"poisson={poisson!r}: must be within 0 <= poisson < 0.5")
+    _check_elastic(young_modulus, poisson)
     from scipy.optimize import newton
 
     A, B = 0.5 * cx, 0.5 * cy

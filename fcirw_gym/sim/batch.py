@@ -347,9 +347,7 @@ class BatchSimulation:
         outcome, the outputs are those at the final state. A skipped car keeps its state and
         gets status -1."""
         d = self.data
-        args = self._args if n_steps == self._n_steps else None
-        if args is None:
-            args = self._bound_args(n_steps)
+        args = self._bound_args(n_steps)
         if self.n == 1:  # the single environment's step: as little Python as possible
             if skip is not None and skip[0]:
                 d.status[0] = -1
