@@ -18,6 +18,7 @@ OUT/report.md, OUT/*.png and print the comparison table last.
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 import time
@@ -45,6 +46,7 @@ from agents.evaluate import (
     write_json_atomic,
     write_text_atomic,
 )
+from agents.policies import SupervisedPolicy
 from agents.training import (
     LockError,
     RunLock,
@@ -409,6 +411,12 @@ def report_markdown(report: dict[str, Any], table: str) -> str:
         f"{'met' if v.get('met_vs_heuristic') else 'MISSED'}"
         if v.get("vs_heuristic")
         else "",
+        f"- also against the heuristic with the agent's stability supervisor: "
+        f"{pct(v['vs_heuristic_supervised']['relative'])} lower (paired mean difference per "
+        f"episode {v['vs_heuristic_supervised']['mean_diff']:.0f} ± "
+        f"{v['vs_heuristic_supervised']['ci_diff']:.0f})"
+        if v.get("vs_heuristic_supervised")
+        else "",
         "",
         "A target is met when the reduction reaches it and the paired 95 % CI of the per-episode "
         "difference excludes zero.",
@@ -516,6 +524,13 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path, t_start: float) -> int:
         names["best"]: make_policy("best-constant", env_cfg, best_force=sweep["best_force"]),
         names["heuristic"]: make_policy("heuristic", env_cfg),
     }
+    if getattr(agent, "supervisor", None) is not None:
+        # the learned part's contribution, like for like: the heuristic with the same supervisor
+        names["heuristic_supervised"] = "heuristic + supervisor"
+        pols[names["heuristic_supervised"]] = SupervisedPolicy(
+            make_policy("heuristic", env_cfg), copy.deepcopy(agent.supervisor),
+            name=names["heuristic_supervised"],
+        )  # fmt: skip
     del agent
     cfgs = {k: env_cfg for k in pols}
     per_line = None
@@ -539,6 +554,10 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path, t_start: float) -> int:
     curve = learning_curve(tr.validation, env_cfg, cfg.eval_episodes, sweep["best_force"],
                            args.workers) if tr.validation else None  # fmt: skip
     ver = verdict(sums, res, names["agent"], names["passive"], names["best"], names["heuristic"])
+    if "heuristic_supervised" in names:
+        ver["vs_heuristic_supervised"] = paired_improvement(
+            res[names["agent"]], res[names["heuristic_supervised"]]
+        )
     lim = limits_analysis(sweep, sums, names)
     report = {
         "command": _command_line(),

@@ -8,11 +8,12 @@ CLI (``fcirw-evaluate`` is the same command)::
 
 Policy specs: a model path (``.zip``; its environment configuration is read from the JSON saved
 beside it), ``passive``, ``best-constant`` (runs the constant-force sweep on the training split
-first), ``constant:<newtons>`` or ``heuristic``. Scenario sets: ``heldout`` (scenario seeds of the
-held-out split, the first ``--episodes`` of them), ``train`` (training-split seeds, as the sweep
-uses), ``validation`` (held-out seeds disjoint from ``heldout``, used while training), a named
-scenario or a ``.json``/``.toml`` scenario file (then ``--episodes`` repeats it with reset seeds
-0, 1, ...).
+first), ``constant:<newtons>``, ``heuristic``, or ``supervised:<any of these>`` (that policy
+with the stability supervisor, settings from ``--supervisor '{...}'``). Scenario sets:
+``heldout`` (scenario seeds of the held-out split, the first ``--episodes`` of them), ``train``
+(training-split seeds, as the sweep uses), ``validation`` (held-out seeds disjoint from
+``heldout``, used while training), a named scenario or a ``.json``/``.toml`` scenario file (then
+``--episodes`` repeats it with reset seeds 0, 1, ...).
 
 Metrics per episode (definitions in docs/agents.md): combined cost (= minus the episode reward),
 wear energy per km [kJ/km], RMS and peak wheelset lateral displacement [mm], peak Y/Q, share of
@@ -50,7 +51,9 @@ from agents.policies import (
     PassivePolicy,
     Policy,
     SB3Policy,
+    SupervisedPolicy,
     load_model_config,
+    supervisor_for,
 )
 from agents.rllib_policy import is_rllib_checkpoint, read_policy_marker
 from fcirw_gym.env.scenarios import SPLITS, Scenario, get_scenario, load_scenario
@@ -144,10 +147,18 @@ def make_policy(
     spec: PolicySpec,
     env_config: Mapping[str, Any] | None = None,
     best_force: float | None = None,
+    supervisor: Mapping[str, Any] | None = None,
 ) -> Policy:
-    """A policy from a spec string (or a policy, returned as is)."""
+    """A policy from a spec string (or a policy, returned as is). ``supervised:<spec>``: the
+    policy of <spec> with the stability supervisor of the settings ``supervisor`` (None or {}:
+    its defaults; :class:`agents.policies.SupervisedPolicy`)."""
     if not isinstance(spec, str):
         return spec
+    if spec.startswith("supervised:"):
+        inner = make_policy(spec.split(":", 1)[1], env_config, best_force)
+        sup = supervisor_for(dict(supervisor or {}), dict(env_config or {}))
+        assert sup is not None
+        return SupervisedPolicy(inner, sup)
     n_actions, nmax, elements = env_action_info(env_config)
     if spec == "passive":
         return PassivePolicy(n_actions, max_normal_force=nmax)
@@ -170,12 +181,15 @@ def make_policy(
         return RLlibPolicy.load(p)
     raise ValueError(
         f"policy spec {spec!r} is not allowed; valid: a model .zip path, an RLlib checkpoint "
-        "folder of agents.rllib_train, passive, best-constant, constant:<N>, heuristic"
+        "folder of agents.rllib_train, passive, best-constant, constant:<N>, heuristic, and "
+        "supervised:<any of these>"
     )
 
 
 def policy_env_config(spec: PolicySpec, default: Mapping[str, Any] | None) -> dict[str, Any]:
     """The environment configuration a policy must run in (a model's own, else the default)."""
+    if isinstance(spec, str) and spec.startswith("supervised:"):
+        spec = spec.split(":", 1)[1]
     if isinstance(spec, SB3Policy) or type(spec).__name__ == "RLlibPolicy":
         return dict(spec.env_config)
     if isinstance(spec, str) and (spec.endswith(".zip") or Path(spec + ".zip").is_file()):
@@ -187,6 +201,8 @@ def policy_env_config(spec: PolicySpec, default: Mapping[str, Any] | None) -> di
 
 def is_model_spec(spec: str) -> bool:
     """A saved agent: an SB3 model .zip or an RLlib checkpoint folder of agents.rllib_train."""
+    if spec.startswith("supervised:"):
+        return False
     return spec.endswith(".zip") or Path(spec + ".zip").is_file() or is_rllib_checkpoint(spec)
 
 
@@ -908,7 +924,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--policy", action="append", required=True,
                     help="model .zip path, RLlib checkpoint folder, passive, best-constant, "
-                         "constant:<N>, heuristic (repeatable)")  # fmt: skip
+                         "constant:<N>, heuristic, supervised:<any of these> (repeatable)"
+                    )  # fmt: skip
+    ap.add_argument("--supervisor", default="{}",
+                    help="settings of the supervised: policies' stability supervisor, a JSON "
+                         "object (fallback_force, onset_m, full_m, band_hz, window_s; default "
+                         "{}: its defaults)")  # fmt: skip
     ap.add_argument(
         "--scenarios",
         default="heldout",
@@ -927,11 +948,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also sweep the constant forces on the evaluation lines and report "
                          "each policy's cost relative to each line's best constant")  # fmt: skip
     args = ap.parse_args(argv)
+    try:
+        sup_settings = json.loads(args.supervisor)
+    except json.JSONDecodeError as e:
+        ap.error(f"--supervisor {args.supervisor!r} is not a JSON object: {e}")
+    if not isinstance(sup_settings, dict):
+        ap.error(f"--supervisor {args.supervisor!r} must be a JSON object")
     t0 = time.time()
     default_cfg: dict[str, Any] = {}
     for spec in args.policy:
-        if is_model_spec(spec):
-            default_cfg = policy_env_config(spec, None)
+        inner = spec.split(":", 1)[1] if spec.startswith("supervised:") else spec
+        if is_model_spec(inner):
+            default_cfg = policy_env_config(inner, None)
             break
     if args.fleet is not None:
         default_cfg = {**default_cfg, "fleet": args.fleet}
@@ -940,7 +968,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     sweep = None
-    if "best-constant" in args.policy:
+    if "best-constant" in args.policy or "supervised:best-constant" in args.policy:
         sweep = constant_sweep(
             n_scenarios=args.sweep_scenarios, env_config=default_cfg, workers=args.workers
         )
@@ -950,7 +978,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for spec in args.policy:
         try:
             cfg = policy_env_config(spec, default_cfg)
-            pol = make_policy(spec, cfg, best_force=sweep["best_force"] if sweep else None)
+            pol = make_policy(spec, cfg, best_force=sweep["best_force"] if sweep else None,
+                              supervisor=sup_settings)  # fmt: skip
         except ValueError as e:
             ap.error(str(e))
         label = pol.name

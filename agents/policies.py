@@ -26,6 +26,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from agents.envs import env_action_info
+from agents.stability import StabilitySupervisor, supervisor_from_spec
 from fcirw_gym.params import ActuatorParams
 
 #: SB3 algorithms a saved model may come from.
@@ -315,6 +316,8 @@ class SB3Policy:
     #: residual agents: the base policy the model's action is added to, and the scale of it
     base: Policy | None = None
     residual_scale: float = 1.0
+    #: the stability supervisor acting on the final command (one car; None: none)
+    supervisor: StabilitySupervisor | None = None
 
     def predict(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float32)
@@ -322,10 +325,18 @@ class SB3Policy:
         action = np.asarray(action, dtype=np.float32)
         if self.base is not None:
             action = residual_action(self.base, obs, action, self.residual_scale)
+        if self.supervisor is not None:
+            if obs.ndim != 1:
+                raise ValueError(
+                    f"a supervised agent acts on one car at a time: observation shape {obs.shape}"
+                )
+            self.supervisor.observe_observation(obs[None])
+            action = self.supervisor.limit(action[None])[0]
         return action
 
     def reset(self) -> None:
-        return None
+        if self.supervisor is not None:
+            self.supervisor.clear()
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", name: str | None = None) -> SB3Policy:
@@ -350,6 +361,7 @@ class SB3Policy:
             path=str(p),
             base=base,
             residual_scale=scale,
+            supervisor=supervisor_for(cfg.get("supervisor"), cfg["env"]),
         )
 
 
@@ -390,6 +402,50 @@ def residual_base(
         spec.get("base", "heuristic"), n_actions, nmax, elements, spec.get("params")
     )
     return base, float(spec.get("scale", 1.0))
+
+
+def supervisor_for(
+    spec: Mapping[str, Any] | None, env_config: Mapping[str, Any], num_envs: int = 1
+) -> StabilitySupervisor | None:
+    """The :class:`agents.stability.StabilitySupervisor` of a configuration table for cars
+    of ``env_config`` (None: no supervisor); it reads the displacements from observations."""
+    if spec is None:
+        return None
+    n_actions, nmax, elements = env_action_info(env_config)
+    m = _ObsMap.from_elements(elements)
+    period = float(env_config.get("control_period", 0.01))
+    return supervisor_from_spec(spec, num_envs, period, nmax, n_actions, m.y, m.y_scale)
+
+
+class SupervisedPolicy:
+    """Any policy with the stability supervisor on its command (one car at a time): e.g. the
+    heuristic with the supervisor a trained agent carries, for a like-for-like comparison.
+
+    Args:
+        inner: the supervised policy.
+        supervisor: a one-car :class:`agents.stability.StabilitySupervisor`
+            (:func:`supervisor_for`).
+        name: the label (default ``"<inner> + supervisor"``).
+    """
+
+    def __init__(self, inner: Policy, supervisor: StabilitySupervisor, name: str | None = None
+                 ) -> None:  # fmt: skip
+        if supervisor.num_envs != 1:
+            raise ValueError(f"supervisor.num_envs = {supervisor.num_envs} must be 1 (one car)")
+        self.inner, self.supervisor = inner, supervisor
+        self.name = name or f"{getattr(inner, 'name', 'policy')} + supervisor"
+
+    def predict(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.ndim != 1:
+            raise ValueError(f"a supervised policy acts on one car: observation shape {obs.shape}")
+        action = np.asarray(self.inner.predict(obs), dtype=np.float32)
+        self.supervisor.observe_observation(obs[None])
+        return self.supervisor.limit(action[None])[0]
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.supervisor.clear()
 
 
 def algorithm_class(algo: str) -> Any:

@@ -9,6 +9,8 @@
   stay the environment's own; rewards leave as float32, as SB3's VecEnvs hand them over.
 - :class:`VecLateralMotionPenalty`: the training's stability shaping
   (:class:`agents.wrappers.LateralMotionFilter`), from ``infos[i]["y_rel"]``.
+- :class:`VecStabilitySupervisor`: the stability supervisor on each sub-env's command
+  (:class:`agents.stability.StabilitySupervisor`), from the observations.
 - :class:`AtomicCheckpointCallback`: checkpoints under SB3's documented names
   (:func:`checkpoint_files`), each written to a temporary name and renamed.
 
@@ -29,6 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from agents.policies import Policy, residual_action
+from agents.stability import StabilitySupervisor
 from agents.wrappers import FairTerminationLedger, LateralMotionFilter
 
 __all__ = [
@@ -37,6 +40,7 @@ __all__ = [
     "VecFairTermination",
     "VecLateralMotionPenalty",
     "VecResidualAction",
+    "VecStabilitySupervisor",
     "checkpoint_files",
     "parse_checkpoint",
 ]
@@ -55,6 +59,15 @@ class _PicklableVecEnvWrapper(VecEnvWrapper):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.class_attributes = dict(inspect.getmembers(self.__class__))
+
+
+def _one_row_per_env(name: str, rows: Any, num_envs: int) -> Any:
+    """rows (a per-env filter or supervisor), checked to have num_envs rows."""
+    if rows.num_envs != num_envs:
+        raise ValueError(
+            f"{name}.num_envs = {rows.num_envs} must equal the VecEnv's num_envs = {num_envs}"
+        )
+    return rows
 
 
 class VecResidualAction(_PicklableVecEnvWrapper):
@@ -138,12 +151,7 @@ class VecLateralMotionPenalty(_PicklableVecEnvWrapper):
 
     def __init__(self, venv: VecEnv, motion_filter: LateralMotionFilter) -> None:
         super().__init__(venv)
-        if motion_filter.num_envs != self.num_envs:
-            raise ValueError(
-                f"motion_filter.num_envs = {motion_filter.num_envs} must equal the VecEnv's "
-                f"num_envs = {self.num_envs}"
-            )
-        self.filter = motion_filter
+        self.filter = _one_row_per_env("motion_filter", motion_filter, self.num_envs)
 
     def reset(self) -> Any:
         self.filter.clear()
@@ -163,6 +171,43 @@ class VecLateralMotionPenalty(_PicklableVecEnvWrapper):
             info["lateral_motion_penalty"] = float(pen[i])
         self.filter.clear(np.nonzero(done)[0])
         rew = (np.asarray(rew, dtype=np.float64) - pen).astype(np.float32)
+        return obs, rew, done, infos
+
+
+class VecStabilitySupervisor(_PicklableVecEnvWrapper):
+    """Each sub-env's command passes the stability supervisor before the car: it releases a
+    bogie's coupling towards the fallback force while its wheelsets' band-passed lateral motion
+    is large (:class:`agents.stability.StabilitySupervisor`, fed the observations the commands
+    were chosen on; a finished episode's monitor restarts from rest). The release per actuator
+    goes to ``infos[i]["supervisor_release"]`` (0: none, 1: full fallback).
+
+    Wrap it *inside* ``VecResidualAction``, so it supervises the final command.
+
+    Args:
+        venv: the VecEnv.
+        supervisor: one supervisor row per sub-env (``num_envs`` equal to the VecEnv's).
+    """
+
+    def __init__(self, venv: VecEnv, supervisor: StabilitySupervisor) -> None:
+        super().__init__(venv)
+        self.supervisor = _one_row_per_env("supervisor", supervisor, self.num_envs)
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        self.supervisor.clear()
+        self.supervisor.observe_observation(obs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(self.supervisor.limit(actions))
+
+    def step_wait(self) -> Any:
+        release = self.supervisor.release.copy()
+        obs, rew, done, infos = self.venv.step_wait()
+        for i, info in enumerate(infos):
+            info["supervisor_release"] = release[i]
+        self.supervisor.clear(np.nonzero(done)[0])
+        self.supervisor.observe_observation(obs)  # after an autoreset: the new episode's first
         return obs, rew, done, infos
 
 

@@ -45,6 +45,7 @@ from agents.policies import (
     algorithm_class,
     model_config_path,
     residual_base,
+    supervisor_for,
 )
 from agents.wrappers import episode_steps
 from fcirw_gym.env.registration import BENCHMARK_SETTINGS
@@ -53,7 +54,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 #: Keys of a config file that are not algorithm hyperparameters.
 SPECIAL_KEYS = ("algo", "n_timesteps", "n_envs", "env_kwargs", "normalize", "policy",
                 "eval_freq", "eval_episodes", "checkpoint_freq", "vec_env", "fair_termination",
-                "seed", "device", "residual", "motion_penalty")  # fmt: skip
+                "seed", "device", "residual", "motion_penalty",
+                "stability_supervisor")  # fmt: skip
 #: Environment settings of every run unless the config overrides them: FCIRW-Service-v0's (the
 #: service fleet and the benchmark actuator, fcirw_gym.env.registration.BENCHMARK_SETTINGS).
 DEFAULT_ENV: dict[str, Any] = {
@@ -168,6 +170,11 @@ class TrainConfig:
     #: amplitude of wheelset j's band-passed lateral motion (agents.wrappers.
     #: LateralMotionFilter); the evaluation's cost is unchanged. None: off
     motion_penalty: dict[str, Any] | None = None
+    #: the stability supervisor on the final command (agents.stability.StabilitySupervisor):
+    #: {} for its defaults, or any of "fallback_force" [N], "onset_m", "full_m" [m],
+    #: "band_hz", "window_s"; part of the agent, saved with the model, in training and
+    #: evaluation alike. None: off
+    stability_supervisor: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -180,6 +187,8 @@ class TrainConfig:
             raise ValueError(f"vec_env = {self.vec_env!r}; valid: auto, native, dummy")
         if self.motion_penalty is not None:
             motion_filter(self, 1)  # checks the keys and values now, not at the first step
+        if self.stability_supervisor is not None:
+            supervisor_for(self.stability_supervisor, env_config_for(self))  # checks them now
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -227,6 +236,8 @@ def apply_zoo_dict(cfg: TrainConfig, data: Mapping[str, Any]) -> TrainConfig:
             d["env"] = {**d["env"], **v}
         elif k in ("residual", "motion_penalty"):
             d[k] = dict(v) if v else None
+        elif k == "stability_supervisor":
+            d[k] = None if v is None or v is False else dict(v)
         elif k in ("normalize", "fair_termination"):
             d[k] = bool(v)
         elif k in SPECIAL_KEYS:
@@ -272,7 +283,7 @@ def save_model_with_config(model: Any, path: str | Path, cfg: TrainConfig) -> Pa
 def write_model_config(path: str | Path, cfg: TrainConfig, extra: Mapping[str, Any] | None = None
                        ) -> Path:  # fmt: skip
     data = {"algo": cfg.algo, "env": env_config_for(cfg), "residual": residual_spec(cfg),
-            "training": cfg.to_dict(),
+            "supervisor": supervisor_spec(cfg), "training": cfg.to_dict(),
             **(extra or {})}  # fmt: skip
     return write_json_atomic(model_config_path(path), data)
 
@@ -287,9 +298,24 @@ def residual_spec(cfg: TrainConfig) -> dict[str, Any] | None:
     return spec
 
 
+def supervisor_spec(cfg: TrainConfig) -> dict[str, Any] | None:
+    """The stability supervisor's settings with every default written out (None: off)."""
+    sup = supervisor_for(cfg.stability_supervisor, env_config_for(cfg))
+    return None if sup is None else sup.settings()
+
+
 # ---------------------------------------------------------------------------------------------
 # Environments
 # ---------------------------------------------------------------------------------------------
+def supervisor_wrapper(venv: Any, cfg: TrainConfig) -> Any:
+    """``VecStabilitySupervisor`` of cfg.stability_supervisor, one monitor per sub-env."""
+    from agents.sb3_wrappers import VecStabilitySupervisor
+
+    sup = supervisor_for(cfg.stability_supervisor, env_config_for(cfg), venv.num_envs)
+    assert sup is not None
+    return VecStabilitySupervisor(venv, sup)
+
+
 def residual_wrapper(venv: Any, cfg: TrainConfig) -> Any:
     """``VecResidualAction`` applying clip(base(obs) + scale * action): the agent learns a
     correction of the base policy (see TrainConfig.residual)."""
@@ -406,6 +432,8 @@ def make_train_env(cfg: TrainConfig) -> Any:
         venv = DummyVecEnv([lambda: FCIRWEnv(**env_kw) for _ in range(cfg.n_envs)])
     venv.seed(cfg.seed)
     venv = VecMonitor(venv)
+    if cfg.stability_supervisor is not None:
+        venv = supervisor_wrapper(venv, cfg)
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
     if cfg.motion_penalty:
@@ -459,6 +487,8 @@ def make_eval_env(cfg: TrainConfig, episodes: int) -> Any:
     # The same wrapper chain as the training env (SB3 syncs VecNormalize level by level); the
     # episode rewards evaluate_policy reads come from VecMonitor: the environment's own reward.
     venv = VecMonitor(DummyVecEnv([lst.make for lst in lists]))
+    if cfg.stability_supervisor is not None:
+        venv = supervisor_wrapper(venv, cfg)
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
     if cfg.motion_penalty:

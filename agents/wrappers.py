@@ -9,6 +9,9 @@ by name.
 - :class:`FairTermination` / :class:`FairTerminationVector`: at a termination (a derailment-risk
   stop, not a truncation at the time limit) the reward is charged the cost the episode would
   still have incurred, so that ending an episode early never pays.
+- :class:`StabilitySupervision` / :class:`StabilitySupervisionVector`: the stability supervisor
+  (:class:`agents.stability.StabilitySupervisor`) on the command that reaches the car; wrap
+  it inside :class:`ResidualAction`, so it supervises the final command.
 - :class:`LateralMotionPenalty`: training-only shaping that charges the wheelsets' lateral
   *motion* above a stability limit (the amplitude of their displacement band-passed to the
   hunting band, causally), so an agent is taught not to buy a smaller curving offset with a
@@ -35,7 +38,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-from agents.policies import Policy, make_base_policy, residual_action
+from agents.policies import Policy, _ObsMap, make_base_policy, residual_action
+from agents.stability import (
+    MOTION_BAND_HZ,
+    MOTION_LIMIT_M,
+    MOTION_WINDOW_S,
+    LateralMotionFilter,
+    StabilitySupervisor,
+    supervisor_from_spec,
+)
+from agents.stability import check_positive_int as _positive_int
 
 __all__ = [
     "FairTermination",
@@ -44,6 +56,8 @@ __all__ = [
     "LateralMotionPenalty",
     "ResidualAction",
     "ResidualActionVector",
+    "StabilitySupervision",
+    "StabilitySupervisionVector",
     "episode_steps",
     "fair_termination_extra",
 ]
@@ -81,114 +95,6 @@ class FairTerminationLedger:
     def charge(self, i: int) -> float:
         """The extra reward of env i terminating now (see :func:`fair_termination_extra`)."""
         return fair_termination_extra(self.ret[i], int(self.steps[i]), self.max_steps)
-
-
-#: Band [Hz] of the lateral-motion penalty: the hunting band of agents.evaluate.
-MOTION_BAND_HZ = (1.0, 10.0)
-#: Amplitude [m] above which the band-passed motion is charged: two thirds of the evaluation's
-#: hunting amplitude (3 mm), so the agent is taught to stay clear of it.
-MOTION_LIMIT_M = 0.002
-#: Averaging time [s] of the amplitude envelope: one period of the band's low edge, as in the
-#: evaluation's hunting detection.
-MOTION_WINDOW_S = 1.0
-
-
-class LateralMotionFilter:
-    """The lateral-motion penalty's arithmetic: per env and wheelset, a causal band-pass of the
-    lateral displacement y to the hunting band, its amplitude envelope
-    a = sqrt(2 <y_band^2>) (<.>: an exponential moving mean over ``window_s``), and the penalty
-    ``weight * mean_j max(a_j / limit_m - 1, 0)`` per step.
-
-    A stability limit, not a price on all motion: below ``limit_m`` (irregularity-driven
-    motion, a quasi-static curving offset, which the band-pass removes) nothing is charged; a
-    sustained oscillation of amplitude A > limit costs ``weight * (A / limit - 1)`` per step
-    and wheelset (mean over wheelsets). The band-pass is a 2nd-order Butterworth
-    (``scipy.signal.butter``, second-order sections) sampled at the control period. Units: y
-    [m], period [s], band [Hz].
-
-    Args:
-        num_envs: sub-environments (>= 1).
-        control_period: the environment's control period [s] (> 0).
-        weight: the penalty's weight in reward units per step (finite, >= 0).
-        band_hz: (low, high) pass band [Hz], 0 < low < high < half the control rate.
-        limit_m: the amplitude [m] above which motion is charged (> 0).
-        window_s: the envelope's averaging time [s] (>= the control period).
-        n_wheelsets: wheelsets per car (4).
-    """
-
-    def __init__(
-        self,
-        num_envs: int,
-        control_period: float,
-        weight: float,
-        band_hz: tuple[float, float] = MOTION_BAND_HZ,
-        limit_m: float = MOTION_LIMIT_M,
-        window_s: float = MOTION_WINDOW_S,
-        n_wheelsets: int = 4,
-    ) -> None:
-        from scipy.signal import butter
-
-        self.num_envs = _positive_int("num_envs", num_envs)
-        self.n_wheelsets = _positive_int("n_wheelsets", n_wheelsets)
-        period = float(control_period)
-        if not (math.isfinite(period) and period > 0.0):
-            raise ValueError(f"control_period = {control_period!r} must be finite and > 0 (s)")
-        w = float(weight)
-        if not (math.isfinite(w) and w >= 0.0):
-            raise ValueError(f"weight = {weight!r} must be finite and >= 0")
-        try:
-            lo, hi = (float(b) for b in band_hz)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"band_hz = {band_hz!r} must be two frequencies (low, high) in Hz"
-            ) from None
-        nyquist = 0.5 / period
-        if not (0.0 < lo < hi < nyquist):
-            raise ValueError(
-                f"band_hz = {band_hz!r} must satisfy 0 < low < high < {nyquist:g} Hz "
-                f"(half the control rate)"
-            )
-        lim = float(limit_m)
-        if not (math.isfinite(lim) and lim > 0.0):
-            raise ValueError(f"limit_m = {limit_m!r} must be finite and > 0 (m)")
-        win = float(window_s)
-        if not (math.isfinite(win) and win >= period):
-            raise ValueError(
-                f"window_s = {window_s!r} must be finite and >= the control period {period:g} s"
-            )
-        self.weight, self.band_hz, self.limit_m, self.window_s = w, (lo, hi), lim, win
-        self.sos = butter(2, [lo, hi], btype="bandpass", fs=1.0 / period, output="sos")
-        self._alpha = period / win
-        self.zi = np.zeros((self.sos.shape[0], 2, self.num_envs, self.n_wheelsets))
-        self.mean_square = np.zeros((self.num_envs, self.n_wheelsets))
-
-    def clear(self, idx: Any = slice(None)) -> None:
-        """Forget the history of env(s) idx (a new episode starts from rest)."""
-        self.zi[:, :, idx, :] = 0.0
-        self.mean_square[idx, :] = 0.0
-
-    def amplitude(self) -> np.ndarray:
-        """The current amplitude envelopes a [m], (num_envs, n_wheelsets)."""
-        return np.sqrt(2.0 * self.mean_square)
-
-    def penalty(self, y_rel: np.ndarray) -> np.ndarray:
-        """Feed one control step's displacements y_rel (num_envs, n_wheelsets) [m]; returns
-        each env's penalty (num_envs,), >= 0 (non-finite displacements count as 0: the
-        environment's own termination handles a blow-up)."""
-        from scipy.signal import sosfilt
-
-        y = np.asarray(y_rel, dtype=np.float64).reshape(1, self.num_envs, self.n_wheelsets)
-        y = np.where(np.isfinite(y), y, 0.0)
-        yb, self.zi = sosfilt(self.sos, y, axis=0, zi=self.zi)
-        self.mean_square += self._alpha * (yb[0] ** 2 - self.mean_square)
-        excess = np.maximum(self.amplitude() / self.limit_m - 1.0, 0.0)
-        return self.weight * np.mean(excess, axis=1)
-
-
-def _positive_int(name: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise ValueError(f"{name} = {v!r} must be an int >= 1")
-    return int(v)
 
 
 def _base_from_spec(
@@ -313,6 +219,106 @@ class ResidualActionVector(VectorWrapper):
         obs, rew, term, trunc, info = self.env.step(applied)
         self._last_obs = obs  # SAME_STEP: after an autoreset, the new episode's first one
         return obs, rew, term, trunc, info
+
+
+# ---------------------------------------------------------------------------------------------
+# Stability supervision
+# ---------------------------------------------------------------------------------------------
+def _supervisor_for_env(
+    u: Any, num_envs: int, n_actions: int, max_normal_force: float | None, spec: Mapping[str, Any]
+) -> StabilitySupervisor:
+    if max_normal_force is None:
+        from fcirw_gym.params import ActuatorParams
+
+        max_normal_force = getattr(u, "max_normal_force", ActuatorParams().max_normal_force)
+    m = _ObsMap.from_elements(tuple(u.observation_elements))
+    sup = supervisor_from_spec(
+        spec, num_envs, float(u.control_period), float(max_normal_force), n_actions, m.y,
+        m.y_scale,
+    )  # fmt: skip
+    assert sup is not None
+    return sup
+
+
+class StabilitySupervision(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):
+    """The env receives the command after the stability supervisor: while a bogie's wheelsets
+    oscillate in the hunting band its coupling is released towards the fallback force
+    (:class:`agents.stability.StabilitySupervisor`, fed the observations the commands are
+    chosen on; ``info["supervisor_release"]`` per actuator, 0 none to 1 full).
+
+    Args: the env (an FCIRW env), then the supervisor's settings (``fallback_force`` [N],
+    ``onset_m``, ``full_m`` [m], ``band_hz``, ``window_s``; all optional).
+    """
+
+    def __init__(self, env: gym.Env, **settings: Any) -> None:
+        super().__init__(env)
+        n_actions = int(env.action_space.shape[0])
+        self.supervisor = _supervisor_for_env(env.unwrapped, 1, n_actions, None, settings)
+        self._started = False
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.supervisor.clear()
+        self.supervisor.observe_observation(np.asarray(obs)[None])
+        self._started = True
+        return obs, info
+
+    def step(self, action: np.ndarray) -> Any:
+        release = self.supervisor.release[0].copy()
+        obs, reward, terminated, truncated, info = self.env.step(self.action(action))
+        self.supervisor.observe_observation(np.asarray(obs)[None])
+        return obs, reward, terminated, truncated, {**info, "supervisor_release": release}
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        """The supervised command for ``action`` at the last observation."""
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        return self.supervisor.limit(np.asarray(action)[None])[0]
+
+
+class StabilitySupervisionVector(VectorWrapper):
+    """:class:`StabilitySupervision` for a vector env (one monitor per sub-env; a sub-env's
+    monitor restarts from rest with its episode, in either autoreset mode).
+
+    Args: the vector env, ``max_normal_force`` [N] (None: the env's), then the supervisor's
+    settings as in :class:`StabilitySupervision`.
+    """
+
+    def __init__(self, env: VectorEnv, max_normal_force: float | None = None, **settings: Any
+                 ) -> None:  # fmt: skip
+        super().__init__(env)
+        mode = AutoresetMode(env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset mode {mode} is not supported (NEXT_STEP, SAME_STEP)")
+        self._next_step = mode == AutoresetMode.NEXT_STEP
+        n_actions = int(env.single_action_space.shape[0])
+        self.supervisor = _supervisor_for_env(
+            env.unwrapped, self.num_envs, n_actions, max_normal_force, settings
+        )
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None) -> Any:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.supervisor.clear()
+        self.supervisor.observe_observation(obs)
+        self._ended[:] = False
+        self._started = True
+        return obs, info
+
+    def step(self, actions: np.ndarray) -> Any:
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        release = self.supervisor.release.copy()
+        obs, rew, term, trunc, info = self.env.step(self.supervisor.limit(actions))
+        ended = np.asarray(term, dtype=bool) | np.asarray(trunc, dtype=bool)
+        if self._next_step:
+            self.supervisor.clear(np.nonzero(self._ended)[0])  # this step reset them
+            self._ended = ended & ~self._ended
+        else:
+            self.supervisor.clear(np.nonzero(ended)[0])  # obs: the new episodes' first
+        self.supervisor.observe_observation(obs)
+        return obs, rew, term, trunc, {**info, "supervisor_release": release}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,303 @@
+"""Lateral-motion stability: the band-passed motion filter and the on-board stability supervisor.
+
+- :class:`LateralMotionFilter`: per env and wheelset, a causal band-pass of the lateral
+  displacement to the hunting band and its amplitude envelope; the training's optional
+  stability shaping (``TrainConfig.motion_penalty``) charges its excess over a limit.
+- :class:`StabilitySupervisor`: an instability monitor with a fallback to the passive coupling,
+  the part of a semi-active controller that keeps it from sustaining an oscillation
+  (``TrainConfig.stability_supervisor``; docs/agents.md, "Stability supervisor"). It reads only
+  the sensors (the wheelsets' lateral displacement relative to the track) and acts after the
+  learned and heuristic parts of the command.
+
+Units: displacements [m], forces [N], periods [s], frequencies [Hz]. No dependency on the rest
+of ``agents`` (wrappers, policies and the SB3 wrappers all import from here).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "MOTION_BAND_HZ",
+    "MOTION_LIMIT_M",
+    "MOTION_WINDOW_S",
+    "LateralMotionFilter",
+    "StabilitySupervisor",
+    "check_positive_int",
+    "supervisor_from_spec",
+]
+
+
+#: Band [Hz] of the lateral-motion penalty: the hunting band of agents.evaluate.
+MOTION_BAND_HZ = (1.0, 10.0)
+#: Amplitude [m] above which the band-passed motion is charged: two thirds of the evaluation's
+#: hunting amplitude (3 mm), so the agent is taught to stay clear of it.
+MOTION_LIMIT_M = 0.002
+#: Averaging time [s] of the amplitude envelope: one period of the band's low edge, as in the
+#: evaluation's hunting detection.
+MOTION_WINDOW_S = 1.0
+
+
+class LateralMotionFilter:
+    """The lateral-motion penalty's arithmetic: per env and wheelset, a causal band-pass of the
+    lateral displacement y to the hunting band, its amplitude envelope
+    a = sqrt(2 <y_band^2>) (<.>: an exponential moving mean over ``window_s``), and the penalty
+    ``weight * mean_j max(a_j / limit_m - 1, 0)`` per step.
+
+    A stability limit, not a price on all motion: below ``limit_m`` (irregularity-driven
+    motion, a quasi-static curving offset, which the band-pass removes) nothing is charged; a
+    sustained oscillation of amplitude A > limit costs ``weight * (A / limit - 1)`` per step
+    and wheelset (mean over wheelsets). The band-pass is a 2nd-order Butterworth
+    (``scipy.signal.butter``, second-order sections) sampled at the control period. Units: y
+    [m], period [s], band [Hz].
+
+    Args:
+        num_envs: sub-environments (>= 1).
+        control_period: the environment's control period [s] (> 0).
+        weight: the penalty's weight in reward units per step (finite, >= 0).
+        band_hz: (low, high) pass band [Hz], 0 < low < high < half the control rate.
+        limit_m: the amplitude [m] above which motion is charged (> 0).
+        window_s: the envelope's averaging time [s] (>= the control period).
+        n_wheelsets: wheelsets per car (4).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        weight: float,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        limit_m: float = MOTION_LIMIT_M,
+        window_s: float = MOTION_WINDOW_S,
+        n_wheelsets: int = 4,
+    ) -> None:
+        from scipy.signal import butter
+
+        self.num_envs = check_positive_int("num_envs", num_envs)
+        self.n_wheelsets = check_positive_int("n_wheelsets", n_wheelsets)
+        period = float(control_period)
+        if not (math.isfinite(period) and period > 0.0):
+            raise ValueError(f"control_period = {control_period!r} must be finite and > 0 (s)")
+        w = float(weight)
+        if not (math.isfinite(w) and w >= 0.0):
+            raise ValueError(f"weight = {weight!r} must be finite and >= 0")
+        try:
+            lo, hi = (float(b) for b in band_hz)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"band_hz = {band_hz!r} must be two frequencies (low, high) in Hz"
+            ) from None
+        nyquist = 0.5 / period
+        if not (0.0 < lo < hi < nyquist):
+            raise ValueError(
+                f"band_hz = {band_hz!r} must satisfy 0 < low < high < {nyquist:g} Hz "
+                f"(half the control rate)"
+            )
+        lim = float(limit_m)
+        if not (math.isfinite(lim) and lim > 0.0):
+            raise ValueError(f"limit_m = {limit_m!r} must be finite and > 0 (m)")
+        win = float(window_s)
+        if not (math.isfinite(win) and win >= period):
+            raise ValueError(
+                f"window_s = {window_s!r} must be finite and >= the control period {period:g} s"
+            )
+        self.weight, self.band_hz, self.limit_m, self.window_s = w, (lo, hi), lim, win
+        self.sos = butter(2, [lo, hi], btype="bandpass", fs=1.0 / period, output="sos")
+        self._alpha = period / win
+        self.zi = np.zeros((self.sos.shape[0], 2, self.num_envs, self.n_wheelsets))
+        self.mean_square = np.zeros((self.num_envs, self.n_wheelsets))
+
+    def clear(self, idx: Any = slice(None)) -> None:
+        """Forget the history of env(s) idx (a new episode starts from rest)."""
+        self.zi[:, :, idx, :] = 0.0
+        self.mean_square[idx, :] = 0.0
+
+    def amplitude(self) -> np.ndarray:
+        """The current amplitude envelopes a [m], (num_envs, n_wheelsets)."""
+        return np.sqrt(2.0 * self.mean_square)
+
+    def update(self, y_rel: np.ndarray) -> np.ndarray:
+        """Feed one control step's displacements y_rel (num_envs, n_wheelsets) [m]; returns
+        the amplitude envelopes after it (num_envs, n_wheelsets) [m] (non-finite displacements
+        count as 0: the environment's own termination handles a blow-up)."""
+        from scipy.signal import sosfilt
+
+        y = np.asarray(y_rel, dtype=np.float64).reshape(1, self.num_envs, self.n_wheelsets)
+        y = np.where(np.isfinite(y), y, 0.0)
+        yb, self.zi = sosfilt(self.sos, y, axis=0, zi=self.zi)
+        self.mean_square += self._alpha * (yb[0] ** 2 - self.mean_square)
+        return self.amplitude()
+
+    def penalty(self, y_rel: np.ndarray) -> np.ndarray:
+        """Feed one control step's displacements (see :meth:`update`); returns each env's
+        penalty (num_envs,), >= 0."""
+        excess = np.maximum(self.update(y_rel) / self.limit_m - 1.0, 0.0)
+        return self.weight * np.mean(excess, axis=1)
+
+
+#: Envelope amplitude [m] at which the supervisor starts to release the coupling: half the
+#: evaluation's hunting amplitude (3 mm), above the ~1 mm that track irregularity drives.
+SUPERVISOR_ONSET_M = 0.0015
+#: Envelope amplitude [m] at which the command is fully the fallback: below the evaluation's
+#: 3 mm, so a released oscillation decays before it counts as hunting.
+SUPERVISOR_FULL_M = 0.0025
+
+
+class StabilitySupervisor:
+    """On-board instability monitor with a fallback to the passive coupling.
+
+    For each env and bogie, a = the larger amplitude envelope of its two wheelsets' lateral
+    displacement band-passed to the hunting band (:class:`LateralMotionFilter`, causal). Each
+    normal-force command N of that bogie's actuators becomes
+
+        N' = (1 - c) N + c min(N, N_fallback),  c = clip((a - onset) / (full - onset), 0, 1)
+
+    so a sustained oscillation releases a stiff coupling towards the passive design point
+    (``fallback_force``, by default ``ActuatorParams.passive_normal_force``), and commands at
+    or below the fallback pass unchanged. It is how a semi-active running gear is made safe: a
+    bogie instability monitor (lateral motion in the hunting band, EN 14363 / TSI LOC&PAS
+    4.2.3.4.1) with a fail-safe to passive operation, here acting continuously.
+
+    Args:
+        num_envs: cars supervised side by side (>= 1).
+        control_period: the environment's control period [s] (> 0).
+        max_normal_force: N_max of the actions' map N = (a + 1) / 2 * N_max [N] (> 0).
+        n_actions: actuators per car: 4 (per wheelset), 2 (per bogie) or 1 (per car).
+        fallback_force: the force commands are released to [N] (0 <= it <= N_max).
+        onset_m, full_m: envelope amplitudes [m] where the release starts and is complete
+            (0 < onset < full).
+        band_hz, window_s: the monitor's pass band [Hz] and averaging time [s].
+        y_index, y_scale: where the four wheelsets' lateral displacements are in an
+            observation and its scale [m per unit] (for :meth:`observe_observation`).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        max_normal_force: float,
+        n_actions: int = 4,
+        fallback_force: float | None = None,
+        onset_m: float = SUPERVISOR_ONSET_M,
+        full_m: float = SUPERVISOR_FULL_M,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        window_s: float = MOTION_WINDOW_S,
+        y_index: Sequence[int] = (0, 1, 2, 3),
+        y_scale: float = 0.003,
+    ) -> None:
+        from fcirw_gym.params import ActuatorParams
+
+        nmax = float(max_normal_force)
+        if not (math.isfinite(nmax) and nmax > 0.0):
+            raise ValueError(f"max_normal_force = {max_normal_force!r} must be finite and > 0 (N)")
+        if isinstance(n_actions, bool) or n_actions not in (1, 2, 4):
+            raise ValueError(f"n_actions = {n_actions!r} must be 1, 2 or 4")
+        fb = ActuatorParams().passive_normal_force if fallback_force is None else fallback_force
+        fb = float(fb)
+        if not (math.isfinite(fb) and 0.0 <= fb <= nmax):
+            raise ValueError(
+                f"fallback_force = {fallback_force!r} must be finite and in [0, {nmax:g}] N"
+            )
+        on, full = float(onset_m), float(full_m)
+        if not (math.isfinite(on) and math.isfinite(full) and 0.0 < on < full):
+            raise ValueError(
+                f"onset_m = {onset_m!r}, full_m = {full_m!r} must be finite with "
+                "0 < onset_m < full_m (m)"
+            )
+        self.filter = LateralMotionFilter(num_envs, control_period, 0.0, band_hz, 1e-3, window_s)
+        self.num_envs = self.filter.num_envs
+        self.max_normal_force, self.n_actions, self.fallback_force = nmax, int(n_actions), fb
+        self.onset_m, self.full_m = on, full
+        self.release = np.zeros((self.num_envs, self.n_actions))
+        self.y_index = np.asarray(y_index, dtype=np.intp).reshape(4)
+        self.y_scale = float(y_scale)
+
+    def settings(self) -> dict[str, Any]:
+        """The constructor's settings (JSON-able), num_envs and the action map left out."""
+        f = self.filter
+        return {
+            "fallback_force": self.fallback_force,
+            "onset_m": self.onset_m,
+            "full_m": self.full_m,
+            "band_hz": list(f.band_hz),
+            "window_s": f.window_s,
+        }
+
+    def clear(self, idx: Any = slice(None)) -> None:
+        """Forget the history of env(s) idx (a new episode starts from rest)."""
+        self.filter.clear(idx)
+        self.release[idx, :] = 0.0
+
+    def observe(self, y_rel: np.ndarray) -> np.ndarray:
+        """Feed one control step's wheelset displacements (num_envs, 4) [m]; returns the
+        release c per actuator (num_envs, n_actions), 0 (none) to 1 (full fallback)."""
+        amp = self.filter.update(y_rel)
+        bogie = np.stack([amp[:, 0:2].max(axis=1), amp[:, 2:4].max(axis=1)], axis=1)
+        if self.n_actions == 4:
+            a = np.repeat(bogie, 2, axis=1)
+        elif self.n_actions == 2:
+            a = bogie
+        else:
+            a = bogie.max(axis=1, keepdims=True)
+        self.release = np.clip((a - self.onset_m) / (self.full_m - self.onset_m), 0.0, 1.0)
+        return self.release
+
+    def observe_observation(self, observation: np.ndarray) -> np.ndarray:
+        """:meth:`observe` on the displacements read from observations (num_envs, n_obs)."""
+        obs = np.asarray(observation, dtype=np.float64).reshape(self.num_envs, -1)
+        return self.observe(obs[:, self.y_index] * self.y_scale)
+
+    def limit(self, actions: np.ndarray) -> np.ndarray:
+        """The supervised actions (num_envs, n_actions), float32, for the last observed step."""
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.n_actions)
+        n = (np.clip(a, -1.0, 1.0) + 1.0) * (0.5 * self.max_normal_force)
+        c = self.release
+        n = (1.0 - c) * n + c * np.minimum(n, self.fallback_force)
+        return (n / (0.5 * self.max_normal_force) - 1.0).astype(np.float32)
+
+
+def supervisor_from_spec(
+    spec: Mapping[str, Any] | None,
+    num_envs: int,
+    control_period: float,
+    max_normal_force: float,
+    n_actions: int,
+    y_index: Sequence[int] = (0, 1, 2, 3),
+    y_scale: float = 0.003,
+) -> StabilitySupervisor | None:
+    """A :class:`StabilitySupervisor` from a configuration table ``{fallback_force, onset_m,
+    full_m, band_hz, window_s}`` (every key optional; {} gives the defaults; None: no
+    supervisor). Unknown keys raise ValueError naming them."""
+    if spec is None:
+        return None
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"stability_supervisor = {spec!r} must be a table or None")
+    allowed = ("fallback_force", "onset_m", "full_m", "band_hz", "window_s")
+    bad = sorted(set(spec) - set(allowed))
+    if bad:
+        raise ValueError(
+            f"stability_supervisor = {dict(spec)!r}: unknown key(s) {bad}; allowed {list(allowed)}"
+        )
+    kw = dict(spec)
+    if "band_hz" in kw:
+        kw["band_hz"] = _pair("stability_supervisor.band_hz", kw["band_hz"])
+    return StabilitySupervisor(
+        num_envs, control_period, max_normal_force, n_actions, y_index=y_index, y_scale=y_scale,
+        **kw,
+    )  # fmt: skip
+
+
+def _pair(name: str, v: Any) -> tuple[float, float]:
+    if isinstance(v, Sequence) and not isinstance(v, str) and len(v) == 2:
+        return float(v[0]), float(v[1])
+    raise ValueError(f"{name} = {v!r} must be two frequencies (low, high) in Hz")
+
+
+def check_positive_int(name: str, v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise ValueError(f"{name} = {v!r} must be an int >= 1")
+    return int(v)
