@@ -236,6 +236,12 @@ def limits_analysis(sweep: dict[str, Any], sums: dict[str, Any], names: dict[str
     c = {k: sums[v]["cost"]["mean"] for k, v in names.items()}
     out["heldout_heuristic_vs_passive"] = 1 - c["heuristic"] / c["passive"]
     out["heldout_best_constant_vs_passive"] = 1 - c["best"] / c["passive"]
+    for key, metric in (("hunting", "hunting"), ("band_mm", "y_band_rms_mm"),
+                        ("flange", "flange_share")):  # fmt: skip
+        for who in ("agent", "best"):
+            stat = sums[names[who]].get(metric)
+            if stat is not None:
+                out[f"heldout_{who}_{key}"] = stat["mean"]
     return out
 
 
@@ -370,6 +376,28 @@ def write_report(
     write_text_atomic(out / "report.md", report_markdown(report, table))
 
 
+def _hunting_limit_lines(v: dict[str, Any], lim: dict[str, Any]) -> list[str]:
+    """The report's evidence line when the hunting target is missed (else none)."""
+    if v.get("hunting_not_higher", True) or "heldout_agent_band_mm" not in lim:
+        return []
+    return [
+        f"- hunting: share {lim['heldout_agent_hunting']:.2f} against the best constant's "
+        f"{lim['heldout_best_hunting']:.2f}, with lateral motion in the hunting band "
+        f"{lim['heldout_agent_band_mm']:.2f} mm RMS against "
+        f"{lim['heldout_best_band_mm']:.2f} and time in flange contact "
+        f"{lim['heldout_agent_flange']:.2f} against {lim['heldout_best_flange']:.2f}"
+        + (
+            ": the agent holds the wheelsets off the flange with a coupling that oscillates, "
+            "and the combined cost pays for that trade"
+            if lim["heldout_agent_flange"] < lim["heldout_best_flange"]
+            and lim["heldout_agent_band_mm"] > lim["heldout_best_band_mm"]
+            else ""
+        )
+        + ". The stability supervisor (`stability_supervisor`) brings the share down at a "
+        'price in cost, measured in docs/agents.md ("Stability supervisor").'
+    ]
+
+
 def report_markdown(report: dict[str, Any], table: str) -> str:
     v, lim = report["verdict"], report["limits"]
 
@@ -403,7 +431,12 @@ def report_markdown(report: dict[str, Any], table: str) -> str:
         f"{'met' if v['met_vs_best_constant'] else 'MISSED'}",
         f"- peak Y/Q not higher than both: {'yes' if v['peak_yq_not_higher'] else 'NO'}",
         f"- hunting share not higher than the best constant's: "
-        f"{'yes' if v.get('hunting_not_higher', True) else 'NO'}",
+        f"{'yes' if v.get('hunting_not_higher', True) else 'NO'}"
+        + (
+            f" ({lim['heldout_agent_hunting']:.2f} against {lim['heldout_best_hunting']:.2f})"
+            if "heldout_agent_hunting" in lim
+            else ""
+        ),
         f"- combined cost vs the heuristic (the learned part's contribution): "
         f"{pct(v['vs_heuristic']['relative'])} lower (target "
         f"{pct(v.get('target_vs_heuristic', TARGET_VS_HEURISTIC))}; paired mean difference per "
@@ -411,12 +444,16 @@ def report_markdown(report: dict[str, Any], table: str) -> str:
         f"{'met' if v.get('met_vs_heuristic') else 'MISSED'}"
         if v.get("vs_heuristic")
         else "",
-        f"- also against the heuristic with the agent's stability supervisor: "
-        f"{pct(v['vs_heuristic_supervised']['relative'])} lower (paired mean difference per "
-        f"episode {v['vs_heuristic_supervised']['mean_diff']:.0f} ± "
-        f"{v['vs_heuristic_supervised']['ci_diff']:.0f})"
-        if v.get("vs_heuristic_supervised")
-        else "",
+        *(
+            [
+                f"- also against the heuristic with the agent's stability supervisor: "
+                f"{pct(v['vs_heuristic_supervised']['relative'])} lower (paired mean difference "
+                f"per episode {v['vs_heuristic_supervised']['mean_diff']:.0f} ± "
+                f"{v['vs_heuristic_supervised']['ci_diff']:.0f})"
+            ]
+            if v.get("vs_heuristic_supervised")
+            else []
+        ),
         "",
         "A target is met when the reduction reaches it and the paired 95 % CI of the per-episode "
         "difference excludes zero.",
@@ -446,6 +483,7 @@ def report_markdown(report: dict[str, Any], table: str) -> str:
         f"- held out: best constant vs passive {pct(lim['heldout_best_constant_vs_passive'])}, "
         f"heuristic vs passive {pct(lim['heldout_heuristic_vs_passive'])}.",
     ]
+    lines += _hunting_limit_lines(v, lim)
     val = report["training"].get("validation") or []
     if val:
         lines.append(

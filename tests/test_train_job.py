@@ -71,3 +71,30 @@ def test_learning_curve_plot_and_report_section(tmp_path):
     assert "learning_curve.png" in md and "last 4800" in md and "heuristic 4850" in md
     assert cli._learning_curve_lines(None) == []
     assert cli.plot_learning_curve({**curve, "timesteps": []}, tmp_path / "x.png") is None
+
+
+def test_report_says_by_how_much_the_hunting_target_is_missed_and_why():
+    res = {
+        "agent": _episodes("agent", [60.0, 120.0, 180.0, 240.0], hunting=1.0),
+        "passive": _episodes("passive", [100.0, 200.0, 300.0, 400.0]),
+        "best": _episodes("best", [70.0, 140.0, 210.0, 280.0]),
+        "heuristic": _episodes("heuristic", [90.0, 180.0, 270.0, 360.0]),
+    }
+    sums = _sums(res)
+    names = {"agent": "agent", "passive": "passive", "best": "best", "heuristic": "heuristic"}
+    for who, band, flange in (("agent", 1.6, 0.2), ("best", 1.0, 0.5)):
+        sums[who]["y_band_rms_mm"] = {"mean": band, "ci": 0.0}
+        sums[who]["flange_share"] = {"mean": flange, "ci": 0.0}
+    sweep = {"rows": [{"force_n": 1500.0, "cost": {"mean": 1.0}, "per_episode_cost": [1.0]}],
+             "passive_force": 1500.0}  # fmt: skip
+    lim = cli.limits_analysis(sweep, sums, names)
+    assert lim["heldout_agent_hunting"] == 1.0 and lim["heldout_best_band_mm"] == 1.0
+    v = cli.verdict(sums, res, "agent", "passive", "best", "heuristic")
+    lines = "\n".join(cli._hunting_limit_lines(v, lim))
+    assert "share 1.00 against the best constant's 0.00" in lines
+    assert "lateral motion in the hunting band 1.60 mm RMS against 1.00" in lines
+    assert "off the flange with a coupling that oscillates" in lines
+    sums["agent"]["flange_share"]["mean"] = 0.6  # no longer off the flange: figures only
+    lim = cli.limits_analysis(sweep, sums, names)
+    assert "oscillates" not in "\n".join(cli._hunting_limit_lines(v, lim))
+    assert cli._hunting_limit_lines({**v, "hunting_not_higher": True}, lim) == []
