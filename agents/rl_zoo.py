@@ -62,6 +62,10 @@ class HeldoutEvalCallback(EvalCallback):
         residual: the residual spec of the training wrappers, ``{base, scale[, params]}``
             (None: not residual); the same mapping as ``agents.wrappers.ResidualAction``'s.
         fair_termination: whether the training env has ``agents.wrappers.FairTermination``.
+        stability_supervisor: the settings of ``agents.wrappers.StabilitySupervision`` when the
+            training env has it (put it before ``ResidualAction`` in ``env_wrapper``; {}: its
+            defaults; None: none): the validation runs with it and the saved model
+            configuration carries it, so ``agents.evaluate`` applies it too.
         n_eval_episodes: validation lines (one episode each, reset seed 0).
         eval_freq: timesteps between evaluations (divided by the training env's ``num_envs``
             here, as RL Zoo does for its own callbacks); the callback also evaluates once at the
@@ -75,6 +79,7 @@ class HeldoutEvalCallback(EvalCallback):
         env_kwargs: Mapping[str, Any] | None = None,
         residual: Mapping[str, Any] | None = None,
         fair_termination: bool = True,
+        stability_supervisor: Mapping[str, Any] | None = None,
         n_eval_episodes: int = 3,
         eval_freq: int = 50_000,
         best_model_save_path: str | None = "auto",
@@ -93,6 +98,9 @@ class HeldoutEvalCallback(EvalCallback):
             env=env,
             residual=dict(residual) if residual else None,
             fair_termination=bool(fair_termination),
+            stability_supervisor=None
+            if stability_supervisor is None
+            else dict(stability_supervisor),
             normalize=True,
             eval_episodes=n,
             hyperparams={"gamma": float(gamma)},

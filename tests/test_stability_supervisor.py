@@ -341,3 +341,21 @@ def test_train_job_reports_the_heuristic_with_the_agents_supervisor(tmp_path: An
     assert "heuristic + supervisor" in report["results"]
     assert np.isfinite(report["verdict"]["vs_heuristic_supervised"]["relative"])
     assert "with the agent's stability supervisor" in (out / "report.md").read_text()
+
+
+def test_rl_zoo_callback_validates_and_saves_with_the_supervisor(tmp_path: Any) -> None:
+    from agents.rl_zoo import HeldoutEvalCallback
+    from agents.training import write_model_config
+
+    cb = HeldoutEvalCallback(env_kwargs={"duration_s": 1.0}, residual={"base": "heuristic",
+                             "scale": 0.5}, stability_supervisor={"onset_m": 0.001,
+                             "full_m": 0.002}, n_eval_episodes=1, verbose=0)  # fmt: skip
+    chain, env = [], cb.eval_env
+    while hasattr(env, "venv"):
+        chain.append(type(env).__name__)
+        env = env.venv
+    assert chain.index("VecStabilitySupervisor") > chain.index("VecResidualAction")
+    path = write_model_config(tmp_path / "best_model", cb.train_config)
+    assert json.loads(path.read_text())["supervisor"]["onset_m"] == 0.001
+    with pytest.raises(ValueError, match="unknown key"):
+        HeldoutEvalCallback(stability_supervisor={"onset": 1.0}, n_eval_episodes=1)
