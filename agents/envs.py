@@ -10,7 +10,23 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from fcirw_gym.env.scenarios import Scenario
+
+
+def force_to_action(normal_force: Any, max_normal_force: float) -> np.ndarray:
+    """The environment's action for a normal-force command [N] (inverse of its linear map)."""
+    return (np.asarray(normal_force, dtype=np.float64) / (0.5 * max_normal_force) - 1.0).astype(
+        np.float32
+    )
+
+
+def action_to_force(action: Any, max_normal_force: float) -> np.ndarray:
+    """The normal-force command [N] of an action, the environment's map N = (a + 1) / 2 * N_max
+    (a clipped to [-1, 1] first, as the environment does); float64."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return (a + 1.0) * (0.5 * max_normal_force)
 
 
 def env_action_info(env_config: Mapping[str, Any] | None) -> tuple[int, float, tuple[Any, ...]]:

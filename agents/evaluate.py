@@ -141,6 +141,13 @@ def scenario_set(spec: str, episodes: int, fleet: str = "nominal") -> list[tuple
 # Policies from specs
 # ---------------------------------------------------------------------------------------------
 PolicySpec = str | Policy
+#: Prefix of a policy spec that puts the stability supervisor on the policy after it.
+SUPERVISED = "supervised:"
+
+
+def inner_spec(spec: str) -> str:
+    """The spec without its ``supervised:`` prefix (unchanged if it has none)."""
+    return spec[len(SUPERVISED) :] if spec.startswith(SUPERVISED) else spec
 
 
 def make_policy(
@@ -154,8 +161,8 @@ def make_policy(
     its defaults; :class:`agents.policies.SupervisedPolicy`)."""
     if not isinstance(spec, str):
         return spec
-    if spec.startswith("supervised:"):
-        inner = make_policy(spec.split(":", 1)[1], env_config, best_force)
+    if spec.startswith(SUPERVISED):
+        inner = make_policy(inner_spec(spec), env_config, best_force)
         sup = supervisor_for(dict(supervisor or {}), dict(env_config or {}))
         assert sup is not None
         return SupervisedPolicy(inner, sup)
@@ -188,8 +195,8 @@ def make_policy(
 
 def policy_env_config(spec: PolicySpec, default: Mapping[str, Any] | None) -> dict[str, Any]:
     """The environment configuration a policy must run in (a model's own, else the default)."""
-    if isinstance(spec, str) and spec.startswith("supervised:"):
-        spec = spec.split(":", 1)[1]
+    if isinstance(spec, str):
+        spec = inner_spec(spec)
     if isinstance(spec, SB3Policy) or type(spec).__name__ == "RLlibPolicy":
         return dict(spec.env_config)
     if isinstance(spec, str) and (spec.endswith(".zip") or Path(spec + ".zip").is_file()):
@@ -201,7 +208,7 @@ def policy_env_config(spec: PolicySpec, default: Mapping[str, Any] | None) -> di
 
 def is_model_spec(spec: str) -> bool:
     """A saved agent: an SB3 model .zip or an RLlib checkpoint folder of agents.rllib_train."""
-    if spec.startswith("supervised:"):
+    if spec.startswith(SUPERVISED):
         return False
     return spec.endswith(".zip") or Path(spec + ".zip").is_file() or is_rllib_checkpoint(spec)
 
@@ -957,7 +964,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.time()
     default_cfg: dict[str, Any] = {}
     for spec in args.policy:
-        inner = spec.split(":", 1)[1] if spec.startswith("supervised:") else spec
+        inner = inner_spec(spec)
         if is_model_spec(inner):
             default_cfg = policy_env_config(inner, None)
             break
@@ -968,7 +975,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     sweep = None
-    if "best-constant" in args.policy or "supervised:best-constant" in args.policy:
+    if any(inner_spec(spec) == "best-constant" for spec in args.policy):
         sweep = constant_sweep(
             n_scenarios=args.sweep_scenarios, env_config=default_cfg, workers=args.workers
         )

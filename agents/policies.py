@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from agents.envs import env_action_info
+from agents.envs import env_action_info, force_to_action
 from agents.stability import StabilitySupervisor, supervisor_from_spec
 from fcirw_gym.params import ActuatorParams
 
@@ -46,13 +46,6 @@ class Policy(Protocol):
     def reset(self) -> None:
         """Forget any internal state (called at the start of every episode)."""
         ...
-
-
-def force_to_action(normal_force: Any, max_normal_force: float) -> np.ndarray:
-    """The environment's action for a normal-force command [N] (inverse of its linear map)."""
-    return (np.asarray(normal_force, dtype=np.float64) / (0.5 * max_normal_force) - 1.0).astype(
-        np.float32
-    )
 
 
 def _batched(observation: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -326,12 +319,7 @@ class SB3Policy:
         if self.base is not None:
             action = residual_action(self.base, obs, action, self.residual_scale)
         if self.supervisor is not None:
-            if obs.ndim != 1:
-                raise ValueError(
-                    f"a supervised agent acts on one car at a time: observation shape {obs.shape}"
-                )
-            self.supervisor.observe_observation(obs[None])
-            action = self.supervisor.limit(action[None])[0]
+            action = self.supervisor.supervise(obs, action)
         return action
 
     def reset(self) -> None:
@@ -412,9 +400,24 @@ def supervisor_for(
     if spec is None:
         return None
     n_actions, nmax, elements = env_action_info(env_config)
-    m = _ObsMap.from_elements(elements)
     period = float(env_config.get("control_period", 0.01))
-    return supervisor_from_spec(spec, num_envs, period, nmax, n_actions, m.y, m.y_scale)
+    return supervisor_for_layout(spec, num_envs, period, nmax, n_actions, elements)
+
+
+def supervisor_for_layout(
+    spec: Mapping[str, Any] | None,
+    num_envs: int,
+    control_period: float,
+    max_normal_force: float,
+    n_actions: int,
+    elements: Sequence[Any],
+) -> StabilitySupervisor | None:
+    """:func:`supervisor_for` for an environment already built: its control period [s], N_max
+    [N], action size and observation elements (where the displacements are read)."""
+    m = _ObsMap.from_elements(elements)
+    return supervisor_from_spec(
+        spec, num_envs, control_period, max_normal_force, n_actions, m.y, m.y_scale
+    )
 
 
 class SupervisedPolicy:
@@ -437,11 +440,7 @@ class SupervisedPolicy:
 
     def predict(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float32)
-        if obs.ndim != 1:
-            raise ValueError(f"a supervised policy acts on one car: observation shape {obs.shape}")
-        action = np.asarray(self.inner.predict(obs), dtype=np.float32)
-        self.supervisor.observe_observation(obs[None])
-        return self.supervisor.limit(action[None])[0]
+        return self.supervisor.supervise(obs, self.inner.predict(obs))
 
     def reset(self) -> None:
         self.inner.reset()

@@ -9,8 +9,9 @@
   the sensors (the wheelsets' lateral displacement relative to the track) and acts after the
   learned and heuristic parts of the command.
 
-Units: displacements [m], forces [N], periods [s], frequencies [Hz]. No dependency on the rest
-of ``agents`` (wrappers, policies and the SB3 wrappers all import from here).
+Units: displacements [m], forces [N], periods [s], frequencies [Hz]. Of the rest of ``agents``
+it imports only the leaf :mod:`agents.envs` (wrappers, policies and the SB3 wrappers all import
+from here).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from agents.envs import action_to_force, force_to_action
 
 __all__ = [
     "MOTION_BAND_HZ",
@@ -172,7 +175,8 @@ class StabilitySupervisor:
             (0 < onset < full).
         band_hz, window_s: the monitor's pass band [Hz] and averaging time [s].
         y_index, y_scale: where the four wheelsets' lateral displacements are in an
-            observation and its scale [m per unit] (for :meth:`observe_observation`).
+            observation and their scale [m per unit], needed by :meth:`observe_observation`
+            (``agents.policies.supervisor_for`` reads them from the observation elements).
     """
 
     def __init__(
@@ -186,8 +190,8 @@ class StabilitySupervisor:
         full_m: float = SUPERVISOR_FULL_M,
         band_hz: tuple[float, float] = MOTION_BAND_HZ,
         window_s: float = MOTION_WINDOW_S,
-        y_index: Sequence[int] = (0, 1, 2, 3),
-        y_scale: float = 0.003,
+        y_index: Sequence[int] | None = None,
+        y_scale: float | None = None,
     ) -> None:
         from fcirw_gym.params import ActuatorParams
 
@@ -208,13 +212,14 @@ class StabilitySupervisor:
                 f"onset_m = {onset_m!r}, full_m = {full_m!r} must be finite with "
                 "0 < onset_m < full_m (m)"
             )
+        # the filter's envelopes only: its penalty (weight 0, any limit) is never used here
         self.filter = LateralMotionFilter(num_envs, control_period, 0.0, band_hz, 1e-3, window_s)
         self.num_envs = self.filter.num_envs
         self.max_normal_force, self.n_actions, self.fallback_force = nmax, int(n_actions), fb
         self.onset_m, self.full_m = on, full
         self.release = np.zeros((self.num_envs, self.n_actions))
-        self.y_index = np.asarray(y_index, dtype=np.intp).reshape(4)
-        self.y_scale = float(y_scale)
+        self.y_index = None if y_index is None else np.asarray(y_index, dtype=np.intp).reshape(4)
+        self.y_scale = None if y_scale is None else float(y_scale)
 
     def settings(self) -> dict[str, Any]:
         """The constructor's settings (JSON-able), num_envs and the action map left out."""
@@ -248,16 +253,33 @@ class StabilitySupervisor:
 
     def observe_observation(self, observation: np.ndarray) -> np.ndarray:
         """:meth:`observe` on the displacements read from observations (num_envs, n_obs)."""
+        if self.y_index is None or self.y_scale is None:
+            raise ValueError(
+                "observe_observation needs y_index and y_scale (the observation layout); "
+                "build the supervisor with agents.policies.supervisor_for"
+            )
         obs = np.asarray(observation, dtype=np.float64).reshape(self.num_envs, -1)
         return self.observe(obs[:, self.y_index] * self.y_scale)
 
     def limit(self, actions: np.ndarray) -> np.ndarray:
         """The supervised actions (num_envs, n_actions), float32, for the last observed step."""
         a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.n_actions)
-        n = (np.clip(a, -1.0, 1.0) + 1.0) * (0.5 * self.max_normal_force)
+        n = action_to_force(a, self.max_normal_force)
         c = self.release
-        n = (1.0 - c) * n + c * np.minimum(n, self.fallback_force)
-        return (n / (0.5 * self.max_normal_force) - 1.0).astype(np.float32)
+        return force_to_action((1.0 - c) * n + c * np.minimum(n, self.fallback_force),
+                               self.max_normal_force)  # fmt: skip
+
+    def supervise(self, observation: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """One car (num_envs 1): observe ``observation`` (n_obs,), then the supervised
+        ``action`` (n_actions,) chosen on it."""
+        obs = np.asarray(observation)
+        if obs.ndim != 1 or self.num_envs != 1:
+            raise ValueError(
+                f"supervise acts on one car at a time: observation shape {obs.shape}, "
+                f"num_envs {self.num_envs}"
+            )
+        self.observe_observation(obs[None])
+        return self.limit(np.asarray(action)[None])[0]
 
 
 def supervisor_from_spec(
@@ -266,8 +288,8 @@ def supervisor_from_spec(
     control_period: float,
     max_normal_force: float,
     n_actions: int,
-    y_index: Sequence[int] = (0, 1, 2, 3),
-    y_scale: float = 0.003,
+    y_index: Sequence[int] | None = None,
+    y_scale: float | None = None,
 ) -> StabilitySupervisor | None:
     """A :class:`StabilitySupervisor` from a configuration table ``{fallback_force, onset_m,
     full_m, band_hz, window_s}`` (every key optional; {} gives the defaults; None: no
@@ -282,19 +304,10 @@ def supervisor_from_spec(
         raise ValueError(
             f"stability_supervisor = {dict(spec)!r}: unknown key(s) {bad}; allowed {list(allowed)}"
         )
-    kw = dict(spec)
-    if "band_hz" in kw:
-        kw["band_hz"] = _pair("stability_supervisor.band_hz", kw["band_hz"])
     return StabilitySupervisor(
         num_envs, control_period, max_normal_force, n_actions, y_index=y_index, y_scale=y_scale,
-        **kw,
+        **spec,
     )  # fmt: skip
-
-
-def _pair(name: str, v: Any) -> tuple[float, float]:
-    if isinstance(v, Sequence) and not isinstance(v, str) and len(v) == 2:
-        return float(v[0]), float(v[1])
-    raise ValueError(f"{name} = {v!r} must be two frequencies (low, high) in Hz")
 
 
 def check_positive_int(name: str, v: Any) -> int:

@@ -38,14 +38,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-from agents.policies import Policy, _ObsMap, make_base_policy, residual_action
+from agents.policies import Policy, make_base_policy, residual_action, supervisor_for_layout
 from agents.stability import (
     MOTION_BAND_HZ,
     MOTION_LIMIT_M,
     MOTION_WINDOW_S,
     LateralMotionFilter,
     StabilitySupervisor,
-    supervisor_from_spec,
 )
 from agents.stability import check_positive_int as _positive_int
 
@@ -196,13 +195,10 @@ class ResidualActionVector(VectorWrapper):
     ) -> None:
         super().__init__(env)
         u = env.unwrapped
-        if max_normal_force is None:
-            from fcirw_gym.params import ActuatorParams
-
-            max_normal_force = getattr(u, "max_normal_force", ActuatorParams().max_normal_force)
         n_actions = int(env.single_action_space.shape[0])
         elements = tuple(getattr(u, "observation_elements", ()))
-        self.base = _base_from_spec(base, params, n_actions, float(max_normal_force), elements)
+        nmax = _env_max_normal_force(u, max_normal_force)
+        self.base = _base_from_spec(base, params, n_actions, nmax, elements)
         self.scale = _check_scale(scale)
         self._last_obs: np.ndarray | None = None
 
@@ -224,17 +220,21 @@ class ResidualActionVector(VectorWrapper):
 # ---------------------------------------------------------------------------------------------
 # Stability supervision
 # ---------------------------------------------------------------------------------------------
+def _env_max_normal_force(u: Any, given: float | None) -> float:
+    """N_max [N]: the given one, else the env's, else ActuatorParams' default."""
+    if given is not None:
+        return float(given)
+    from fcirw_gym.params import ActuatorParams
+
+    return float(getattr(u, "max_normal_force", ActuatorParams().max_normal_force))
+
+
 def _supervisor_for_env(
     u: Any, num_envs: int, n_actions: int, max_normal_force: float | None, spec: Mapping[str, Any]
 ) -> StabilitySupervisor:
-    if max_normal_force is None:
-        from fcirw_gym.params import ActuatorParams
-
-        max_normal_force = getattr(u, "max_normal_force", ActuatorParams().max_normal_force)
-    m = _ObsMap.from_elements(tuple(u.observation_elements))
-    sup = supervisor_from_spec(
-        spec, num_envs, float(u.control_period), float(max_normal_force), n_actions, m.y,
-        m.y_scale,
+    sup = supervisor_for_layout(
+        spec, num_envs, float(u.control_period), _env_max_normal_force(u, max_normal_force),
+        n_actions, tuple(u.observation_elements),
     )  # fmt: skip
     assert sup is not None
     return sup
