@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluate import (
+    SUPERVISED,
     comparison_table,
     constant_sweep,
     evaluate_policies,
@@ -61,7 +62,7 @@ from agents.training import (
 TARGET_VS_PASSIVE = 0.25
 TARGET_VS_BEST_CONSTANT = 0.10
 TARGET_VS_HEURISTIC = 0.05
-#: Presets of the main job: "default" trains within ~15 minutes on a 2-core machine and
+#: Presets of the main job: "default" trains in ~20 minutes on a 2-core machine and
 #: evaluates on 30 held-out lines (10 leave the paired CIs of a few per cent wider than the
 #: effect); "long" is for users with more time (ten times the timesteps, twice the lines).
 PRESETS: dict[str, dict[str, int]] = {
@@ -100,7 +101,7 @@ def parse_args(argv: list[str] | None = None, prog: str | None = None) -> argpar
         "--preset",
         choices=sorted(PRESETS),
         default="default",
-        help="default: trains within ~15 min on 2 cores; long: 10x the timesteps, 60 "
+        help="default: trains in ~20 min on 2 cores; long: 10x the timesteps, 60 "
         "evaluation lines, 12 sweep lines (explicit options override the preset)",
     )
     ap.add_argument(
@@ -168,6 +169,11 @@ def build_config(args: argparse.Namespace) -> Any:
         over["device"] = args.device
     if args.scenario is not None and args.scenario != "random":
         over["env_kwargs"] = {"scenario": args.scenario}
+    hc = cfg.hunting_constraint
+    if "n_timesteps" in over and hc and hc.get("start_timesteps"):
+        # the constraint keeps its share of the training (the default: its second half)
+        start = round(hc["start_timesteps"] * over["n_timesteps"] / cfg.timesteps)
+        over["hunting_constraint"] = {**hc, "start_timesteps": int(start)}
     return apply_zoo_dict(cfg, over) if over else cfg
 
 
@@ -205,6 +211,8 @@ def verdict(
         "met_vs_heuristic": met(vs_h, TARGET_VS_HEURISTIC),
         "peak_yq_not_higher": bool(yq_ok),
         "hunting_not_higher": bool(hunt_ok),
+        "agent_hunting": float(sums[agent]["hunting"]["mean"]),
+        "best_hunting": float(sums[best]["hunting"]["mean"]),
     }
 
 
@@ -297,6 +305,80 @@ def _further_lines(further: dict[str, Any] | None) -> list[str]:
         lines += [f"## Also: {label} ({f['episodes']} episodes, fleet {f['fleet']})", "",
                   f["table"], "", f"Agent: {red}.", ""]  # fmt: skip
     return lines
+
+
+def pct(x: float) -> str:
+    """A relative figure as a per cent with one decimal."""
+    return f"{100 * x:.1f} %"
+
+
+def _supervised_target_lines(v: dict[str, Any] | None, report: dict[str, Any]) -> list[str]:
+    """The targets of the agent with the stability supervisor (defaults; not trained with it)."""
+    if not v:
+        return []
+
+    def mark(ok: bool) -> str:
+        return "met" if ok else "MISSED"
+
+    hunting, best_hunting = v.get("agent_hunting"), v.get("best_hunting")
+    return [
+        "- the same model with the stability supervisor (its defaults, not trained with it; "
+        "docs/agents.md, \"Stability supervisor\"): "
+        f"{pct(v['vs_passive']['relative'])} below passive ({mark(v['met_vs_passive'])}), "
+        f"{pct(v['vs_best_constant']['relative'])} below the best constant "
+        f"({mark(v['met_vs_best_constant'])}), {pct(v['vs_heuristic']['relative'])} below the "
+        f"heuristic ({mark(v['met_vs_heuristic'])}; paired difference "
+        f"{v['vs_heuristic']['mean_diff']:.0f} ± {v['vs_heuristic']['ci_diff']:.0f}), peak Y/Q "
+        f"not higher: {'yes' if v['peak_yq_not_higher'] else 'NO'}, hunting share not higher: "
+        f"{'yes' if v['hunting_not_higher'] else 'NO'}"
+        + (f" ({hunting:.2f} against {best_hunting:.2f})" if hunting is not None
+           and best_hunting is not None else ""),
+    ]  # fmt: skip
+
+
+def constraint_summary(log: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What the report keeps of a constrained training's log (agents.training, the hunting
+    constraint): its settings, the final multiplier, the last rollouts' unsafe-step rate, and
+    the validation kept as best model (None: no constraint)."""
+    if not log:
+        return None
+    rolls, vals = log.get("rollouts") or [], log.get("validations") or []
+    tail = rolls[-max(1, len(rolls) // 10) :] if rolls else []
+    saved = [v for v in vals if v.get("saved")]
+    kept = saved[-1] if saved else None
+    return {
+        "settings": log.get("settings"),
+        "final_multiplier": rolls[-1]["multiplier"] if rolls else None,
+        "train_unsafe_rate_last_tenth": float(np.mean([r["unsafe_rate"] for r in tail]))
+        if tail
+        else None,
+        "kept_validation": kept,
+        "feasible_validations": sum(bool(v["feasible"]) for v in vals),
+        "validations": len(vals),
+    }
+
+
+def _constraint_lines(c: dict[str, Any] | None) -> list[str]:
+    if not c or not c.get("settings"):
+        return []
+    s, kept = c["settings"], c.get("kept_validation")
+    lines = [
+        "## Hunting constraint",
+        "",
+        'Trained against the hunting constraint (Lagrangian; docs/agents.md, "Stability '
+        f'monitor and hunting constraint"): budget {s["budget"]:.3f} of steps with the '
+        f"band-passed lateral envelope above {1e3 * s['amplitude_m']:.1f} mm; final multiplier "
+        f"{c['final_multiplier']:.2f} (ceiling {s['max_multiplier']:g}); unsafe-step rate in "
+        f"the last tenth of training {c['train_unsafe_rate_last_tenth']:.3f}.",
+    ]
+    if kept:
+        lines.append(
+            f"Kept model: the validation at {kept['timesteps']} timesteps, cost "
+            f"{-kept['mean_reward']:.0f}, unsafe-step rate {kept['unsafe_rate']:.3f} "
+            f"({'within' if kept['feasible'] else 'above'} the budget; "
+            f"{c['feasible_validations']} of {c['validations']} validations within it)."
+        )
+    return [*lines, ""]
 
 
 def _learning_curve_lines(curve: dict[str, Any] | None) -> list[str]:
@@ -393,16 +475,14 @@ def _hunting_limit_lines(v: dict[str, Any], lim: dict[str, Any]) -> list[str]:
             and lim["heldout_agent_band_mm"] > lim["heldout_best_band_mm"]
             else ""
         )
-        + ". The stability supervisor (`stability_supervisor`) brings the share down at a "
-        'price in cost, measured in docs/agents.md ("Stability supervisor").'
+        + ". The stability supervisor brings the share down at a price in cost (the agent "
+        'with it: under Targets; docs/agents.md, "Stability supervisor" and "Stability '
+        'monitor and hunting constraint").'
     ]
 
 
 def report_markdown(report: dict[str, Any], table: str) -> str:
     v, lim = report["verdict"], report["limits"]
-
-    def pct(x: float) -> str:
-        return f"{100 * x:.1f} %"
 
     lines = [
         "# Training report",
@@ -454,12 +534,14 @@ def report_markdown(report: dict[str, Any], table: str) -> str:
             if v.get("vs_heuristic_supervised")
             else []
         ),
+        *_supervised_target_lines(v.get("supervised"), report),
         "",
         "A target is met when the reduction reaches it and the paired 95 % CI of the per-episode "
         "difference excludes zero.",
         "",
         *_further_lines(report.get("further")),
         *_learning_curve_lines(report.get("learning_curve")),
+        *_constraint_lines(report.get("training", {}).get("constraint")),
         "## Reproducibility",
         "",
         "On the same machine with the same library versions (constraints.txt) this report "
@@ -569,6 +651,11 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path, t_start: float) -> int:
             make_policy("heuristic", env_cfg), copy.deepcopy(agent.supervisor),
             name=names["heuristic_supervised"],
         )  # fmt: skip
+    else:
+        # the hunting target's variant of the same model: with the stability supervisor (its
+        # defaults), not trained with it
+        names["agent_supervised"] = f"{names['agent']} + supervisor"
+        pols[names["agent_supervised"]] = SUPERVISED + str(agent_path)
     del agent
     cfgs = {k: env_cfg for k in pols}
     per_line = None
@@ -596,6 +683,9 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path, t_start: float) -> int:
         ver["vs_heuristic_supervised"] = paired_improvement(
             res[names["agent"]], res[names["heuristic_supervised"]]
         )
+    if "agent_supervised" in names:
+        ver["supervised"] = verdict(sums, res, names["agent_supervised"], names["passive"],
+                                    names["best"], names["heuristic"])  # fmt: skip
     lim = limits_analysis(sweep, sums, names)
     report = {
         "command": _command_line(),
@@ -608,6 +698,7 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path, t_start: float) -> int:
             "wall_time_s": tr.wall_time_s,
             "steps_per_s": tr.steps_per_s,
             "validation": tr.validation,
+            "constraint": constraint_summary(tr.constraint),
         },  # fmt: skip
         "sweep": sweep,
         "eval_set": eval_set,

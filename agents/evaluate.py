@@ -226,6 +226,17 @@ class EpisodeResult:
     traces: dict[str, list[Any]] = field(default_factory=dict)
 
 
+def unique_labels(named: Sequence[tuple[str, str]]) -> list[str] | None:
+    """Table labels of (spec, policy name) pairs: the name, or, where several policies share a
+    name (two models both called best_model, say), "name (spec)" for each of them; None when
+    a spec is repeated."""
+    specs = [spec for spec, _ in named]
+    if len(set(specs)) != len(specs):
+        return None
+    names = [name for _, name in named]
+    return [name if names.count(name) == 1 else f"{name} ({spec})" for spec, name in named]
+
+
 def hunting_band_passed(
     y: np.ndarray, dt: float, band: tuple[float, float] = HUNTING_BAND_HZ
 ) -> np.ndarray | None:
@@ -980,8 +991,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n_scenarios=args.sweep_scenarios, env_config=default_cfg, workers=args.workers
         )
         print(sweep_markdown(sweep), "\n")
-    policies: dict[str, Policy | str] = {}
-    cfgs: dict[str, dict[str, Any]] = {}
+    built = []
     for spec in args.policy:
         try:
             cfg = policy_env_config(spec, default_cfg)
@@ -989,7 +999,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                               supervisor=sup_settings)  # fmt: skip
         except ValueError as e:
             ap.error(str(e))
-        label = pol.name
+        built.append((spec, pol, cfg))
+    labels = unique_labels([(spec, pol.name) for spec, pol, _ in built])
+    if labels is None:
+        ap.error(f"--policy: a spec is given twice ({list(args.policy)})")
+    policies: dict[str, Policy | str] = {}
+    cfgs: dict[str, dict[str, Any]] = {}
+    for label, (spec, pol, cfg) in zip(labels, built, strict=True):
         policies[label] = spec if is_model_spec(spec) else pol
         cfgs[label] = cfg
     per_line = None

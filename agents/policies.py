@@ -26,7 +26,12 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from agents.envs import env_action_info, force_to_action
-from agents.stability import StabilitySupervisor, supervisor_from_spec
+from agents.stability import (
+    StabilityMonitor,
+    StabilitySupervisor,
+    monitor_from_spec,
+    supervisor_from_spec,
+)
 from fcirw_gym.params import ActuatorParams
 
 #: SB3 algorithms a saved model may come from.
@@ -311,10 +316,22 @@ class SB3Policy:
     residual_scale: float = 1.0
     #: the stability supervisor acting on the final command (one car; None: none)
     supervisor: StabilitySupervisor | None = None
+    #: the stability monitor whose envelopes the model's observation carries (one car; None:
+    #: the model sees the environment's observation as it is)
+    monitor: StabilityMonitor | None = None
 
     def predict(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float32)
-        action, _ = self.model.predict(obs, deterministic=True)
+        if self.monitor is None:
+            seen = obs
+        elif obs.ndim == 1:
+            seen = self.monitor.augment(obs[None])[0]
+        else:
+            raise ValueError(
+                f"observation shape {obs.shape}: a model with the stability monitor acts on one "
+                "car at a time (the monitor keeps each car's motion history)"
+            )
+        action, _ = self.model.predict(seen, deterministic=True)
         action = np.asarray(action, dtype=np.float32)
         if self.base is not None:
             action = residual_action(self.base, obs, action, self.residual_scale)
@@ -325,6 +342,8 @@ class SB3Policy:
     def reset(self) -> None:
         if self.supervisor is not None:
             self.supervisor.clear()
+        if self.monitor is not None:
+            self.monitor.clear()
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", name: str | None = None) -> SB3Policy:
@@ -350,6 +369,7 @@ class SB3Policy:
             base=base,
             residual_scale=scale,
             supervisor=supervisor_for(cfg.get("supervisor"), cfg["env"]),
+            monitor=monitor_for(cfg.get("stability_monitor"), cfg["env"]),
         )
 
 
@@ -402,6 +422,19 @@ def supervisor_for(
     n_actions, nmax, elements = env_action_info(env_config)
     period = float(env_config.get("control_period", 0.01))
     return supervisor_for_layout(spec, num_envs, period, nmax, n_actions, elements)
+
+
+def monitor_for(
+    spec: Mapping[str, Any] | None, env_config: Mapping[str, Any], num_envs: int = 1
+) -> StabilityMonitor | None:
+    """The :class:`agents.stability.StabilityMonitor` of a configuration table for cars of
+    ``env_config`` (None: no monitor); it reads the displacements from observations."""
+    if spec is None:
+        return None
+    _, _, elements = env_action_info(env_config)
+    m = _ObsMap.from_elements(elements)
+    period = float(env_config.get("control_period", 0.01))
+    return monitor_from_spec(spec, num_envs, period, m.y, m.y_scale)
 
 
 def supervisor_for_layout(

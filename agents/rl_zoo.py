@@ -1,8 +1,9 @@
 """RL Zoo 3 support: the shipped hyperparameter file and its held-out evaluation callback.
 
-The project's default agent (PPO, residual on the heuristic, fair termination, reward
-normalisation; agents/configs/ppo.json) trains under RL Zoo 3 with the file shipped in the
-package, ``agents/configs/rl_zoo3_ppo.yml``::
+The project's default agent's first phase (PPO, residual on the heuristic, fair termination,
+reward normalisation, the 4 M timesteps before the hunting constraint starts;
+agents/configs/ppo.json; RL Zoo carries neither the stability monitor nor the constraint)
+trains under RL Zoo 3 with the file shipped in the package, ``agents/configs/rl_zoo3_ppo.yml``::
 
     python -m rl_zoo3.train --algo ppo --env FCIRW-Service-v0 --gym-packages fcirw_gym \
         --conf-file "$(python -m agents.rl_zoo)"

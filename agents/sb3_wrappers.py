@@ -9,6 +9,12 @@
   stay the environment's own; rewards leave as float32, as SB3's VecEnvs hand them over.
 - :class:`VecLateralMotionPenalty`: the training's stability shaping
   (:class:`agents.wrappers.LateralMotionFilter`), from ``infos[i]["y_rel"]``.
+- :class:`VecHuntingConstraint`, :class:`LagrangeMultiplierCallback`,
+  :class:`FeasibleBestCallback`: Lagrangian training against the hunting constraint
+  (:class:`agents.stability.HuntingConstraint`): the priced reward, the dual ascent after each
+  rollout, and the choice of the best model among the validations within the budget.
+- :class:`VecStabilityMonitor`: the stability monitor's envelopes appended to each
+  sub-env's observation (:class:`agents.stability.StabilityMonitor`).
 - :class:`VecStabilitySupervisor`: the stability supervisor on each sub-env's command
   (:class:`agents.stability.StabilitySupervisor`), from the observations.
 - :class:`AtomicCheckpointCallback`: checkpoints under SB3's documented names
@@ -31,15 +37,19 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from agents.policies import Policy, residual_action
-from agents.stability import StabilitySupervisor
+from agents.stability import HuntingConstraint, StabilityMonitor, StabilitySupervisor
 from agents.wrappers import FairTerminationLedger, LateralMotionFilter
 
 __all__ = [
     "AtomicCheckpointCallback",
     "CheckpointFiles",
+    "FeasibleBestCallback",
+    "LagrangeMultiplierCallback",
+    "VecHuntingConstraint",
     "VecFairTermination",
     "VecLateralMotionPenalty",
     "VecResidualAction",
+    "VecStabilityMonitor",
     "VecStabilitySupervisor",
     "checkpoint_files",
     "parse_checkpoint",
@@ -159,19 +169,167 @@ class VecLateralMotionPenalty(_PicklableVecEnvWrapper):
 
     def step_wait(self) -> Any:
         obs, rew, done, infos = self.venv.step_wait()
-        try:
-            y = np.stack([np.asarray(info["y_rel"], dtype=np.float64) for info in infos])
-        except KeyError:
-            raise KeyError(
-                "VecLateralMotionPenalty needs infos[i]['y_rel']: build the native VecEnv with "
-                "info_keys including 'y_rel'"
-            ) from None
-        pen = self.filter.penalty(y)
+        pen = self.filter.penalty(_y_rel_of(infos, "VecLateralMotionPenalty"))
         for i, info in enumerate(infos):
             info["lateral_motion_penalty"] = float(pen[i])
         self.filter.clear(np.nonzero(done)[0])
         rew = (np.asarray(rew, dtype=np.float64) - pen).astype(np.float32)
         return obs, rew, done, infos
+
+
+def _y_rel_of(infos: Any, who: str) -> np.ndarray:
+    try:
+        return np.stack([np.asarray(info["y_rel"], dtype=np.float64) for info in infos])
+    except KeyError:
+        raise KeyError(
+            f"{who} needs infos[i]['y_rel']: build the native VecEnv with info_keys including "
+            "'y_rel'"
+        ) from None
+
+
+class VecHuntingConstraint(_PicklableVecEnvWrapper):
+    """Price each sub-env's unsafe steps (:class:`agents.stability.HuntingConstraint`: an
+    envelope of the wheelsets' band-passed lateral motion above the hunting amplitude): the
+    reward becomes r - lam c, lam the constraint's current multiplier (set by
+    :class:`LagrangeMultiplierCallback`); c goes to ``infos[i]["hunting_cost"]``. With
+    ``price=False`` it only counts (the validation env: its unsafe-step rate for
+    :class:`FeasibleBestCallback`). The sub-envs' infos must carry ``"y_rel"``; a finished
+    episode's filter restarts from rest.
+    """
+
+    def __init__(self, venv: VecEnv, constraint: HuntingConstraint, price: bool = True) -> None:
+        super().__init__(venv)
+        self.constraint = _one_row_per_env("constraint", constraint, self.num_envs)
+        self.price = bool(price)
+
+    def reset(self) -> Any:
+        self.constraint.clear()
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        obs, rew, done, infos = self.venv.step_wait()
+        c = self.constraint.cost(_y_rel_of(infos, "VecHuntingConstraint"))
+        for i, info in enumerate(infos):
+            info["hunting_cost"] = float(c[i])
+        self.constraint.clear(np.nonzero(done)[0])
+        if self.price:
+            rew = (np.asarray(rew, dtype=np.float64) - self.constraint.multiplier * c).astype(
+                np.float32
+            )
+        return obs, rew, done, infos
+
+
+def _constraint_of(venv: Any) -> HuntingConstraint:
+    from stable_baselines3.common.vec_env import unwrap_vec_wrapper
+
+    w = unwrap_vec_wrapper(venv, VecHuntingConstraint)
+    if w is None:
+        raise ValueError("the VecEnv has no VecHuntingConstraint wrapper")
+    return w.constraint
+
+
+class LagrangeMultiplierCallback(BaseCallback):
+    """After each rollout, the dual ascent step of the training env's hunting constraint on the
+    rollout's rate of unsafe steps (:meth:`HuntingConstraint.update_multiplier`), from the
+    constraint's ``start_timesteps`` on. ``history``
+    keeps (timesteps, rate, multiplier) per rollout; the logger gets ``constraint/unsafe_rate``
+    and ``constraint/multiplier``."""
+
+    def __init__(self, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.history: list[dict[str, float]] = []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        con = _constraint_of(self.training_env)
+        rate = con.take_rate()
+        if self.num_timesteps >= con.start_timesteps:
+            lam = con.update_multiplier(rate)
+        else:
+            lam = con.multiplier
+        self.history.append(
+            {"timesteps": int(self.num_timesteps), "unsafe_rate": rate, "multiplier": lam}
+        )
+        self.logger.record("constraint/unsafe_rate", rate)
+        self.logger.record("constraint/multiplier", lam)
+
+
+class FeasibleBestCallback(BaseCallback):
+    """The ``callback_after_eval`` of an ``EvalCallback`` whose eval env counts unsafe steps
+    (``VecHuntingConstraint(price=False)``): keeps as best model the validation with the
+    highest mean reward among those whose unsafe-step rate is within the budget; until one is,
+    the one with the smallest excess (ties: the higher reward). Saves ``<save_path>/
+    best_model.zip`` and appends each validation's (timesteps, mean_reward, unsafe_rate,
+    feasible, saved) to ``history``. Like SB3's ``EvalCallback``, a resumed training starts
+    its choice afresh.
+
+    Args:
+        save_path: folder of the best model.
+        budget: the allowed rate of unsafe steps (as the training constraint's).
+    """
+
+    def __init__(self, save_path: str | Path, budget: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.save_path = Path(save_path)
+        self.budget = float(budget)
+        self.best_key: tuple[float, float] | None = None
+        self.history: list[dict[str, Any]] = []
+
+    def _on_step(self) -> bool:
+        parent = self.parent
+        if parent is None or not hasattr(parent, "last_mean_reward"):
+            raise ValueError("FeasibleBestCallback must be an EvalCallback's callback_after_eval")
+        rate = _constraint_of(parent.eval_env).take_rate()
+        reward = float(parent.last_mean_reward)
+        excess = max(rate - self.budget, 0.0)
+        key = (excess, -reward)
+        better = self.best_key is None or key < self.best_key
+        self.history.append({"timesteps": int(self.num_timesteps), "mean_reward": reward,
+                             "unsafe_rate": rate, "feasible": excess == 0.0,
+                             "saved": better})  # fmt: skip
+        if better:
+            self.best_key = key
+            self.save_path.mkdir(parents=True, exist_ok=True)
+            self.model.save(str(self.save_path / "best_model"))
+        return True
+
+
+class VecStabilityMonitor(_PicklableVecEnvWrapper):
+    """Append the stability monitor's four scaled envelopes to each sub-env's observation
+    (:class:`agents.stability.StabilityMonitor`), as ``SB3Policy`` with the monitor does in
+    evaluation: every observation is fed once, a new episode's first from rest. At an
+    autoreset the terminal observation (``infos[i]["terminal_observation"]``) gets the ended
+    episode's envelopes. Put it directly above ``VecMonitor``: the wrappers above read the
+    environment's elements where they are, the model sees the longer observation.
+    """
+
+    def __init__(self, venv: VecEnv, monitor: StabilityMonitor) -> None:
+        self.monitor = _one_row_per_env("monitor", monitor, venv.num_envs)
+        super().__init__(venv, observation_space=monitor.observation_space(venv.observation_space))
+
+    def reset(self) -> Any:
+        self.monitor.clear()
+        return self.monitor.augment(self.venv.reset())
+
+    def step_wait(self) -> Any:
+        obs, rew, done, infos = self.venv.step_wait()
+        obs = np.asarray(obs, dtype=np.float32)
+        ended = np.nonzero(done)[0]
+        fed = obs.copy()
+        for i in ended:  # the ended episode's last observation, then the new one's first
+            term = infos[i].get("terminal_observation")
+            if term is not None:
+                fed[i] = np.asarray(term, dtype=np.float32)
+        out = self.monitor.augment(fed)
+        if len(ended):
+            for i in ended:
+                if infos[i].get("terminal_observation") is not None:
+                    infos[i]["terminal_observation"] = out[i].copy()
+            self.monitor.clear(ended)
+            out[ended] = self.monitor.augment(obs[ended], rows=ended)
+        return out, rew, done, infos
 
 
 class VecStabilitySupervisor(_PicklableVecEnvWrapper):

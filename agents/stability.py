@@ -3,6 +3,11 @@
 - :class:`LateralMotionFilter`: per env and wheelset, a causal band-pass of the lateral
   displacement to the hunting band and its amplitude envelope; the training's optional
   stability shaping (``TrainConfig.motion_penalty``) charges its excess over a limit.
+- :class:`StabilityMonitor`: that envelope as a sensor signal, appended to the observation
+  (``TrainConfig.stability_monitor``): what an on-board instability monitor measures.
+- :class:`HuntingConstraint`: the hunting constraint of Lagrangian training
+  (``TrainConfig.hunting_constraint``): a per-step cost when the envelope exceeds the
+  evaluation's hunting amplitude, and the Lagrange multiplier that prices it.
 - :class:`StabilitySupervisor`: an instability monitor with a fallback to the passive coupling,
   the part of a semi-active controller that keeps it from sustaining an oscillation
   (``TrainConfig.stability_supervisor``; docs/agents.md, "Stability supervisor"). It reads only
@@ -28,8 +33,13 @@ __all__ = [
     "MOTION_BAND_HZ",
     "MOTION_LIMIT_M",
     "MOTION_WINDOW_S",
+    "CONSTRAINT_AMPLITUDE_M",
+    "HuntingConstraint",
     "LateralMotionFilter",
+    "StabilityMonitor",
     "StabilitySupervisor",
+    "constraint_from_spec",
+    "monitor_from_spec",
     "check_positive_int",
     "supervisor_from_spec",
 ]
@@ -123,16 +133,21 @@ class LateralMotionFilter:
         """The current amplitude envelopes a [m], (num_envs, n_wheelsets)."""
         return np.sqrt(2.0 * self.mean_square)
 
-    def update(self, y_rel: np.ndarray) -> np.ndarray:
+    def update(self, y_rel: np.ndarray, rows: Any = None) -> np.ndarray:
         """Feed one control step's displacements y_rel (num_envs, n_wheelsets) [m]; returns
         the amplitude envelopes after it (num_envs, n_wheelsets) [m] (non-finite displacements
-        count as 0: the environment's own termination handles a blow-up)."""
+        count as 0: the environment's own termination handles a blow-up). rows: feed only
+        these envs (y_rel then has one row per listed env); the others keep their state."""
         from scipy.signal import sosfilt
 
-        y = np.asarray(y_rel, dtype=np.float64).reshape(1, self.num_envs, self.n_wheelsets)
+        idx = slice(None) if rows is None else np.asarray(rows, dtype=np.intp).reshape(-1)
+        n = self.num_envs if rows is None else len(idx)  # type: ignore[arg-type]
+        y = np.asarray(y_rel, dtype=np.float64).reshape(1, n, self.n_wheelsets)
         y = np.where(np.isfinite(y), y, 0.0)
-        yb, self.zi = sosfilt(self.sos, y, axis=0, zi=self.zi)
-        self.mean_square += self._alpha * (yb[0] ** 2 - self.mean_square)
+        yb, zi = sosfilt(self.sos, y, axis=0, zi=self.zi[:, :, idx, :])
+        self.zi[:, :, idx, :] = zi
+        ms = self.mean_square[idx]
+        self.mean_square[idx] = ms + self._alpha * (yb[0] ** 2 - ms)
         return self.amplitude()
 
     def penalty(self, y_rel: np.ndarray) -> np.ndarray:
@@ -140,6 +155,274 @@ class LateralMotionFilter:
         penalty (num_envs,), >= 0."""
         excess = np.maximum(self.update(y_rel) / self.limit_m - 1.0, 0.0)
         return self.weight * np.mean(excess, axis=1)
+
+
+#: Envelope amplitude [m] whose exceedance the hunting constraint counts: the evaluation's
+#: hunting amplitude (agents.evaluate.HUNTING_AMPLITUDE_M, checked equal by a test).
+CONSTRAINT_AMPLITUDE_M = 0.003
+#: Default step of the Lagrange multiplier per unit of excess unsafe-step rate [reward per
+#: step]: at a 0.3 rate against a 0.12 budget the price rises by 1.8 per rollout, reaching
+#: the ceiling within a few dozen rollouts.
+CONSTRAINT_MULTIPLIER_LR = 10.0
+#: Default ceiling of the multiplier [reward per unsafe step], about 5 typical steps' cost: a
+#: ceiling of 50 gave the same cost and more hunting (docs/agents.md, "Stability monitor and
+#: hunting constraint").
+CONSTRAINT_MAX_MULTIPLIER = 10.0
+
+
+#: Amplitude [m] the monitor's envelopes are divided by in the observation: the evaluation's
+#: hunting amplitude, so 1.0 is the edge of hunting.
+MONITOR_SCALE_M = 0.003
+#: Largest scaled envelope in the observation: the environment's bound on its elements.
+MONITOR_BOUND = 10.0
+
+
+class StabilityMonitor:
+    """The on-board stability monitor's signal as four more observation elements.
+
+    Per car and wheelset, the amplitude envelope of the lateral displacement relative to the
+    track (read from the observation's ``ws*_y_rel``) band-passed to the hunting band, sqrt 2
+    x the RMS over ``window_s``, causal (:class:`LateralMotionFilter`), divided by
+    ``scale_m`` and clipped to [0, 10]: what a bogie instability monitor measures (EN 14363
+    stability assessment, TSI LOC&PAS on-board instability detection). A memoryless policy
+    cannot tell a sustained oscillation, nor the worn wheels or failed dampers that cause one,
+    from a single sensor sample; this signal can. Every observation of an episode is fed once,
+    in order, from rest at its first (:meth:`augment`).
+
+    Args:
+        num_envs: cars side by side (>= 1).
+        control_period: the environment's control period [s] (> 0).
+        y_index, y_scale: where the four wheelsets' lateral displacements are in an
+            observation and their scale [m per unit] (``agents.policies.monitor_for`` reads
+            them from the observation elements).
+        scale_m: the amplitude [m] that reads 1.0 (> 0).
+        band_hz, window_s: the monitor's pass band [Hz] and averaging time [s].
+    """
+
+    n_elements = 4
+    names = tuple(f"ws{i}_motion_envelope" for i in range(1, 5))
+
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        y_index: Sequence[int],
+        y_scale: float,
+        scale_m: float = MONITOR_SCALE_M,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        window_s: float = MOTION_WINDOW_S,
+    ) -> None:
+        if not _finite("scale_m", scale_m) > 0.0:
+            raise ValueError(f"scale_m = {scale_m!r} must be > 0 (m)")
+        # the filter's envelopes only, with the scale as its limit
+        self.filter = LateralMotionFilter(num_envs, control_period, 0.0, band_hz, scale_m,
+                                          window_s)  # fmt: skip
+        self.num_envs = self.filter.num_envs
+        self.y_index = np.asarray(y_index, dtype=np.intp).reshape(4)
+        self.y_scale = _finite("y_scale", y_scale)
+
+    @property
+    def scale_m(self) -> float:
+        return self.filter.limit_m
+
+    def settings(self) -> dict[str, Any]:
+        """The constructor's settings (JSON-able) without num_envs and the layout."""
+        f = self.filter
+        return {"scale_m": f.limit_m, "band_hz": list(f.band_hz), "window_s": f.window_s}
+
+    def clear(self, idx: Any = slice(None)) -> None:
+        """Forget the history of env(s) idx (a new episode starts from rest)."""
+        self.filter.clear(idx)
+
+    def augment(self, observation: np.ndarray, rows: Any = None) -> np.ndarray:
+        """Feed observations (num_envs, n_obs) (or, with ``rows``, those envs' rows only) to
+        the monitor; returns them with the four scaled envelopes appended, float32."""
+        obs = np.asarray(observation, dtype=np.float32)
+        n = self.num_envs if rows is None else len(np.asarray(rows).reshape(-1))
+        obs = obs.reshape(n, -1)
+        amp = self.filter.update(obs[:, self.y_index].astype(np.float64) * self.y_scale, rows)
+        amp = amp if rows is None else amp[np.asarray(rows, dtype=np.intp).reshape(-1)]
+        env = np.clip(amp / self.filter.limit_m, 0.0, MONITOR_BOUND).astype(np.float32)
+        return np.concatenate([obs, env], axis=1)
+
+    def observation_space(self, space: Any) -> Any:
+        """The observation Box of an env with the monitor, from the env's own Box."""
+        from gymnasium import spaces
+
+        lo = np.concatenate([space.low, np.zeros(4, dtype=space.dtype)])
+        hi = np.concatenate([space.high, np.full(4, MONITOR_BOUND, dtype=space.dtype)])
+        return spaces.Box(lo, hi, dtype=space.dtype)
+
+
+def monitor_from_spec(
+    spec: Mapping[str, Any] | None,
+    num_envs: int,
+    control_period: float,
+    y_index: Sequence[int],
+    y_scale: float,
+) -> StabilityMonitor | None:
+    """A :class:`StabilityMonitor` from a configuration table ``{scale_m, band_hz, window_s}``
+    (every key optional; {}: the defaults; None: no monitor). Unknown keys raise ValueError."""
+    if spec is None:
+        return None
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"stability_monitor = {spec!r} must be a table or None")
+    allowed = ("scale_m", "band_hz", "window_s")
+    bad = sorted(set(spec) - set(allowed))
+    if bad:
+        raise ValueError(
+            f"stability_monitor = {dict(spec)!r}: unknown key(s) {bad}; allowed {list(allowed)}"
+        )
+    return StabilityMonitor(num_envs, control_period, y_index, y_scale, **spec)
+
+
+class HuntingConstraint:
+    """The hunting constraint of Lagrangian training, in the form of PPO-Lagrangian (Ray,
+    Achiam & Amodei 2019, "Benchmarking Safe Exploration in Deep RL", sec. 5; Altman's
+    constrained MDP): maximise the return subject to the rate of unsafe steps <= ``budget``.
+
+    Per env and step, the cost c = 1 when any wheelset's amplitude envelope a_j (the causal
+    band-pass and envelope of :class:`LateralMotionFilter`) is above ``amplitude_m`` (the
+    evaluation's hunting amplitude), else 0. The training reward is r - lam c. After each
+    rollout, the dual ascent step lam <- clip(lam + lr (rate - budget), 0, max_multiplier),
+    rate = the mean of c over the rollout's steps, raises the price of an unsafe step while the
+    constraint is violated and lowers it while there is slack.
+
+    Args:
+        num_envs: sub-environments (>= 1).
+        control_period: the environment's control period [s] (> 0).
+        budget: the allowed rate of unsafe steps (0 <= budget < 1).
+        multiplier_lr: the dual step per unit of excess rate [reward per step] (> 0).
+        initial_multiplier: lam at the start [reward per unsafe step] (0 <= it <= max).
+        max_multiplier: lam's ceiling [reward per unsafe step] (> 0).
+        amplitude_m: the envelope amplitude [m] above which a step is unsafe (> 0).
+        band_hz, window_s: the envelope's pass band [Hz] and averaging time [s].
+        start_timesteps: training timesteps before the first dual step (lam stays at its
+            initial value until then): the agent first learns what pays, then the price of
+            the motion it costs (>= 0).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        budget: float,
+        multiplier_lr: float = CONSTRAINT_MULTIPLIER_LR,
+        initial_multiplier: float = 0.0,
+        max_multiplier: float = CONSTRAINT_MAX_MULTIPLIER,
+        amplitude_m: float = CONSTRAINT_AMPLITUDE_M,
+        band_hz: tuple[float, float] = MOTION_BAND_HZ,
+        window_s: float = MOTION_WINDOW_S,
+        start_timesteps: int = 0,
+    ) -> None:
+        b = _finite("budget", budget)
+        if isinstance(start_timesteps, bool) or not isinstance(
+            start_timesteps, (int, np.integer)
+        ) or start_timesteps < 0:  # fmt: skip
+            raise ValueError(f"start_timesteps = {start_timesteps!r} must be an int >= 0")
+        self.start_timesteps = int(start_timesteps)
+        if not 0.0 <= b < 1.0:
+            raise ValueError(f"budget = {budget!r} must be in [0, 1) (a rate of unsafe steps)")
+        lr = _finite("multiplier_lr", multiplier_lr)
+        top = _finite("max_multiplier", max_multiplier)
+        lam = _finite("initial_multiplier", initial_multiplier)
+        if lr <= 0.0 or top <= 0.0:
+            raise ValueError(
+                f"multiplier_lr = {multiplier_lr!r}, max_multiplier = {max_multiplier!r} "
+                "must both be > 0"
+            )
+        if not 0.0 <= lam <= top:
+            raise ValueError(
+                f"initial_multiplier = {initial_multiplier!r} must be in [0, {top:g}] "
+                "(max_multiplier)"
+            )
+        if not _finite("amplitude_m", amplitude_m) > 0.0:
+            raise ValueError(f"amplitude_m = {amplitude_m!r} must be > 0 (m)")
+        # the filter's envelopes only, with the amplitude as its limit
+        self.filter = LateralMotionFilter(
+            num_envs, control_period, 0.0, band_hz, amplitude_m, window_s
+        )
+        self.num_envs = self.filter.num_envs
+        self.budget, self.multiplier_lr, self.max_multiplier = b, lr, top
+        self.multiplier = lam
+        self.cost_steps = 0.0
+        self.steps = 0
+
+    @property
+    def amplitude_m(self) -> float:
+        return self.filter.limit_m
+
+    def settings(self) -> dict[str, Any]:
+        """The constructor's settings (JSON-able), num_envs and the current lam left out."""
+        f = self.filter
+        return {
+            "budget": self.budget,
+            "multiplier_lr": self.multiplier_lr,
+            "max_multiplier": self.max_multiplier,
+            "amplitude_m": f.limit_m,
+            "band_hz": list(f.band_hz),
+            "window_s": f.window_s,
+            "start_timesteps": self.start_timesteps,
+        }
+
+    def clear(self, idx: Any = slice(None)) -> None:
+        """Forget the motion history of env(s) idx (a new episode starts from rest)."""
+        self.filter.clear(idx)
+
+    def cost(self, y_rel: np.ndarray) -> np.ndarray:
+        """Feed one control step's displacements (num_envs, n_wheelsets) [m]; returns each
+        env's cost c (num_envs,), 1.0 on an unsafe step else 0.0, and counts it."""
+        c = (self.filter.update(y_rel).max(axis=1) > self.filter.limit_m).astype(np.float64)
+        self.cost_steps += float(c.sum())
+        self.steps += self.num_envs
+        return c
+
+    def take_rate(self) -> float:
+        """The rate of unsafe steps since the last call (0.0 when none were counted); the
+        counts restart."""
+        rate = self.cost_steps / self.steps if self.steps else 0.0
+        self.cost_steps, self.steps = 0.0, 0
+        return rate
+
+    def update_multiplier(self, rate: float) -> float:
+        """The dual ascent step on a measured rate of unsafe steps; returns the new lam."""
+        r = _finite("rate", rate)
+        self.multiplier = float(
+            np.clip(self.multiplier + self.multiplier_lr * (r - self.budget), 0.0,
+                    self.max_multiplier)
+        )  # fmt: skip
+        return self.multiplier
+
+
+def constraint_from_spec(
+    spec: Mapping[str, Any] | None, num_envs: int, control_period: float
+) -> HuntingConstraint | None:
+    """A :class:`HuntingConstraint` from a configuration table (``budget`` required; the other
+    constructor keywords optional; None: no constraint). Unknown keys raise ValueError."""
+    if spec is None:
+        return None
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"hunting_constraint = {spec!r} must be a table (budget, ...) or None")
+    allowed = ("budget", "multiplier_lr", "initial_multiplier", "max_multiplier",
+               "amplitude_m", "band_hz", "window_s", "start_timesteps")  # fmt: skip
+    bad = sorted(set(spec) - set(allowed))
+    if bad or "budget" not in spec:
+        raise ValueError(
+            f"hunting_constraint = {dict(spec)!r}: needs 'budget'"
+            + (f"; unknown key(s) {bad}" if bad else "")
+            + f"; allowed {list(allowed)}"
+        )
+    return HuntingConstraint(num_envs, control_period, **spec)
+
+
+def _finite(name: str, v: Any) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {v!r} must be a finite number") from None
+    if isinstance(v, bool) or not math.isfinite(x):
+        raise ValueError(f"{name} = {v!r} must be a finite number")
+    return x
 
 
 #: Envelope amplitude [m] at which the supervisor starts to release the coupling: half the

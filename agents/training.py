@@ -21,6 +21,7 @@ import contextlib
 import copy
 import dataclasses
 import json
+import math
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -44,6 +45,7 @@ from agents.policies import (
     HeuristicParams,
     algorithm_class,
     model_config_path,
+    monitor_for,
     residual_base,
     supervisor_for,
 )
@@ -55,7 +57,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 SPECIAL_KEYS = ("algo", "n_timesteps", "n_envs", "env_kwargs", "normalize", "policy",
                 "eval_freq", "eval_episodes", "checkpoint_freq", "vec_env", "fair_termination",
                 "seed", "device", "residual", "motion_penalty",
-                "stability_supervisor")  # fmt: skip
+                "stability_supervisor", "hunting_constraint",
+                "stability_monitor")  # fmt: skip
 #: Environment settings of every run unless the config overrides them: FCIRW-Service-v0's (the
 #: service fleet and the benchmark actuator, fcirw_gym.env.registration.BENCHMARK_SETTINGS).
 DEFAULT_ENV: dict[str, Any] = {
@@ -175,6 +178,17 @@ class TrainConfig:
     #: "band_hz", "window_s"; part of the agent, saved with the model, in training and
     #: evaluation alike. None: off
     stability_supervisor: dict[str, Any] | None = None
+    #: Lagrangian training against hunting (agents.stability.HuntingConstraint): {"budget":
+    #: b} and optionally "multiplier_lr", "initial_multiplier", "max_multiplier",
+    #: "amplitude_m", "band_hz", "window_s". The training reward is r - lam c, c = 1 on a step
+    #: whose band-passed lateral envelope exceeds the hunting amplitude; lam follows dual
+    #: ascent on the rollouts' rate of such steps against b; the best model is the best
+    #: validation within b. Training only: the evaluation's cost is unchanged. None: off
+    hunting_constraint: dict[str, Any] | None = None
+    #: the stability monitor's envelopes in the model's observation (agents.stability.
+    #: StabilityMonitor): {} for its defaults, or any of "scale_m" [m], "band_hz",
+    #: "window_s"; part of the agent, saved with the model. None: off
+    stability_monitor: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -189,6 +203,10 @@ class TrainConfig:
             motion_filter(self, 1)  # checks the keys and values now, not at the first step
         if self.stability_supervisor is not None:
             supervisor_for(self.stability_supervisor, env_config_for(self))  # checks them now
+        if self.hunting_constraint is not None:
+            hunting_constraint(self, 1)  # checks them now
+        if self.stability_monitor is not None:
+            monitor_for(self.stability_monitor, env_config_for(self))  # checks them now
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -234,9 +252,9 @@ def apply_zoo_dict(cfg: TrainConfig, data: Mapping[str, Any]) -> TrainConfig:
             if not isinstance(v, Mapping):
                 raise ValueError("env_kwargs must be a table/object of FCIRWEnv settings")
             d["env"] = {**d["env"], **v}
-        elif k in ("residual", "motion_penalty"):
+        elif k in ("residual", "motion_penalty", "hunting_constraint"):
             d[k] = dict(v) if v else None
-        elif k == "stability_supervisor":
+        elif k in ("stability_supervisor", "stability_monitor"):
             d[k] = None if v is None or v is False else dict(v)
         elif k in ("normalize", "fair_termination"):
             d[k] = bool(v)
@@ -283,8 +301,8 @@ def save_model_with_config(model: Any, path: str | Path, cfg: TrainConfig) -> Pa
 def write_model_config(path: str | Path, cfg: TrainConfig, extra: Mapping[str, Any] | None = None
                        ) -> Path:  # fmt: skip
     data = {"algo": cfg.algo, "env": env_config_for(cfg), "residual": residual_spec(cfg),
-            "supervisor": supervisor_spec(cfg), "training": cfg.to_dict(),
-            **(extra or {})}  # fmt: skip
+            "supervisor": supervisor_spec(cfg), "stability_monitor": monitor_spec(cfg),
+            "training": cfg.to_dict(), **(extra or {})}  # fmt: skip
     return write_json_atomic(model_config_path(path), data)
 
 
@@ -298,6 +316,12 @@ def residual_spec(cfg: TrainConfig) -> dict[str, Any] | None:
     return spec
 
 
+def monitor_spec(cfg: TrainConfig) -> dict[str, Any] | None:
+    """The stability monitor's settings with every default written out (None: off)."""
+    mon = monitor_for(cfg.stability_monitor, env_config_for(cfg))
+    return None if mon is None else mon.settings()
+
+
 def supervisor_spec(cfg: TrainConfig) -> dict[str, Any] | None:
     """The stability supervisor's settings with every default written out (None: off)."""
     sup = supervisor_for(cfg.stability_supervisor, env_config_for(cfg))
@@ -307,6 +331,15 @@ def supervisor_spec(cfg: TrainConfig) -> dict[str, Any] | None:
 # ---------------------------------------------------------------------------------------------
 # Environments
 # ---------------------------------------------------------------------------------------------
+def monitor_wrapper(venv: Any, cfg: TrainConfig) -> Any:
+    """``VecStabilityMonitor`` of cfg.stability_monitor, one monitor per sub-env."""
+    from agents.sb3_wrappers import VecStabilityMonitor
+
+    mon = monitor_for(cfg.stability_monitor, env_config_for(cfg), venv.num_envs)
+    assert mon is not None
+    return VecStabilityMonitor(venv, mon)
+
+
 def supervisor_wrapper(venv: Any, cfg: TrainConfig) -> Any:
     """``VecStabilitySupervisor`` of cfg.stability_supervisor, one monitor per sub-env."""
     from agents.sb3_wrappers import VecStabilitySupervisor
@@ -354,6 +387,20 @@ def motion_filter(cfg: TrainConfig, num_envs: int) -> Any:
         num_envs, control_period_of(cfg), spec["weight"], spec.get("band_hz", MOTION_BAND_HZ),
         spec.get("limit_m", MOTION_LIMIT_M), spec.get("window_s", MOTION_WINDOW_S),
     )  # fmt: skip
+
+
+def hunting_constraint(cfg: TrainConfig, num_envs: int) -> Any:
+    """The :class:`agents.stability.HuntingConstraint` of cfg.hunting_constraint."""
+    from agents.stability import constraint_from_spec
+
+    return constraint_from_spec(cfg.hunting_constraint, num_envs, control_period_of(cfg))
+
+
+def hunting_constraint_wrapper(venv: Any, cfg: TrainConfig, price: bool = True) -> Any:
+    """``VecHuntingConstraint`` of cfg.hunting_constraint (price False: count only)."""
+    from agents.sb3_wrappers import VecHuntingConstraint
+
+    return VecHuntingConstraint(venv, hunting_constraint(cfg, venv.num_envs), price=price)
 
 
 def motion_penalty_wrapper(venv: Any, cfg: TrainConfig) -> Any:
@@ -424,7 +471,8 @@ def make_train_env(cfg: TrainConfig) -> Any:
     if kind == "native":
         from fcirw_gym.env.sb3 import DEFAULT_INFO_KEYS, make_sb3_vec_env
 
-        keys = DEFAULT_INFO_KEYS + (("y_rel",) if cfg.motion_penalty else ())
+        needs_y = cfg.motion_penalty or cfg.hunting_constraint is not None
+        keys = DEFAULT_INFO_KEYS + (("y_rel",) if needs_y else ())
         venv = make_sb3_vec_env(cfg.n_envs, info_keys=keys, **env_kw)
     else:
         from fcirw_gym.env import FCIRWEnv
@@ -432,12 +480,16 @@ def make_train_env(cfg: TrainConfig) -> Any:
         venv = DummyVecEnv([lambda: FCIRWEnv(**env_kw) for _ in range(cfg.n_envs)])
     venv.seed(cfg.seed)
     venv = VecMonitor(venv)
+    if cfg.stability_monitor is not None:
+        venv = monitor_wrapper(venv, cfg)
     if cfg.stability_supervisor is not None:
         venv = supervisor_wrapper(venv, cfg)
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
     if cfg.motion_penalty:
         venv = motion_penalty_wrapper(venv, cfg)
+    if cfg.hunting_constraint is not None:
+        venv = hunting_constraint_wrapper(venv, cfg)
     if cfg.fair_termination:
         venv = fair_termination_wrapper(venv, max_steps_of(cfg))
     if cfg.normalize:
@@ -487,12 +539,16 @@ def make_eval_env(cfg: TrainConfig, episodes: int) -> Any:
     # The same wrapper chain as the training env (SB3 syncs VecNormalize level by level); the
     # episode rewards evaluate_policy reads come from VecMonitor: the environment's own reward.
     venv = VecMonitor(DummyVecEnv([lst.make for lst in lists]))
+    if cfg.stability_monitor is not None:
+        venv = monitor_wrapper(venv, cfg)
     if cfg.stability_supervisor is not None:
         venv = supervisor_wrapper(venv, cfg)
     if cfg.residual:
         venv = residual_wrapper(venv, cfg)
     if cfg.motion_penalty:
         venv = motion_penalty_wrapper(venv, cfg)
+    if cfg.hunting_constraint is not None:  # counts the unsafe steps for the model choice
+        venv = hunting_constraint_wrapper(venv, cfg, price=False)
     if cfg.fair_termination:
         venv = fair_termination_wrapper(venv, max_steps_of(cfg))
     if cfg.normalize:
@@ -533,6 +589,34 @@ def _resolve_hyperparams(cfg: TrainConfig) -> dict[str, Any]:
     return hp
 
 
+def _constraint_of_venv(venv: Any) -> Any:
+    from stable_baselines3.common.vec_env import unwrap_vec_wrapper
+
+    from agents.sb3_wrappers import VecHuntingConstraint
+
+    w = unwrap_vec_wrapper(venv, VecHuntingConstraint)
+    assert w is not None
+    return w.constraint
+
+
+def _read_constraint_log(path: Path) -> dict[str, Any]:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return d if isinstance(d, dict) else {}
+
+
+def _last_multiplier(path: Path) -> float | None:
+    """The multiplier after the last rollout logged in a run's constraint.json (None: none)."""
+    rows = _read_constraint_log(path).get("rollouts") or []
+    try:
+        lam = float(rows[-1]["multiplier"])
+    except (IndexError, KeyError, TypeError, ValueError):
+        return None
+    return lam if math.isfinite(lam) and lam >= 0.0 else None
+
+
 def tensorboard_available() -> bool:
     try:
         import tensorboard  # noqa: F401
@@ -549,6 +633,8 @@ class TrainResult:
     wall_time_s: float
     steps_per_s: float
     validation: list[dict[str, float]]
+    #: the hunting constraint's log (settings, rollouts, validations; out/constraint.json)
+    constraint: dict[str, Any] | None = None
 
 
 def train(
@@ -615,16 +701,31 @@ def train(
                 save_replay_buffer=cfg.algo in ("sac", "td3"),
             )  # fmt: skip
         ]
+        constrained = cfg.hunting_constraint is not None
+        lagrange = feasible = None
+        if constrained:
+            from agents.sb3_wrappers import FeasibleBestCallback, LagrangeMultiplierCallback
+
+            lagrange = LagrangeMultiplierCallback()
+            callbacks.append(lagrange)
+            con = _constraint_of_venv(venv)
+            if resume is not None:  # continue the multiplier where the run left it
+                last = _last_multiplier(out / "constraint.json")
+                if last is not None:
+                    con.multiplier = min(last, con.max_multiplier)
+            feasible = FeasibleBestCallback(out / "best", con.budget)
         if eval_env is not None:
             callbacks.append(
                 EvalCallback(
                     eval_env,
                     n_eval_episodes=cfg.eval_episodes,
                     eval_freq=max(cfg.eval_freq // n, 1),
-                    best_model_save_path=str(out / "best"),
+                    # constrained: the best model is the best validation within the budget
+                    best_model_save_path=None if constrained else str(out / "best"),
                     log_path=str(out / "best"),
                     deterministic=True,
                     verbose=0,
+                    callback_after_eval=feasible,
                 )  # fmt: skip
             )
         t0 = time.time()
@@ -637,6 +738,16 @@ def train(
             )  # fmt: skip
         wall = time.time() - t0
         done = int(model.num_timesteps) - steps0
+        constraint_log = None
+        if lagrange is not None:
+            prev = _read_constraint_log(out / "constraint.json") if resume is not None else {}
+            constraint_log = {
+                "settings": _constraint_of_venv(venv).settings(),
+                "rollouts": prev.get("rollouts", []) + lagrange.history,
+                "validations": prev.get("validations", [])
+                + (feasible.history if feasible is not None else []),
+            }  # fmt: skip
+            write_json_atomic(out / "constraint.json", constraint_log)
         model_path = save_model_with_config(model, out / "model", cfg)
         best = out / "best" / "best_model.zip"
         best_path = None
@@ -659,4 +770,5 @@ def train(
             wall,
             done / max(wall, 1e-9),
             validation,
+            constraint_log,
         )

@@ -229,20 +229,25 @@ def test_saved_model_reloads_with_the_same_actions(trained_run: Path) -> None:
     assert pol.env_config["action_mode"] == "per_wheelset"
     model = PPO.load(str(trained_run / "model.zip"), device="cpu")
     obs = np.random.default_rng(0).uniform(-2, 2, (16, 30)).astype(np.float32)
-    raw, _ = model.predict(obs, deterministic=True)
-    # the default agent is a residual on the heuristic: clip(heuristic + 0.5 * model action)
+    # the default agent is a residual on the heuristic: clip(heuristic + 0.5 * model action),
+    # the model seeing the sensors and the stability monitor's envelopes (fed in order)
     assert isinstance(pol.base, HeuristicPolicy) and pol.residual_scale == 0.5
+    assert pol.monitor is not None and model.observation_space.shape == (34,)
     # ... in the default environment's range (the benchmark actuator's N_max)
+    from agents.policies import monitor_for
     from fcirw_gym.params import BENCHMARK_ACTUATOR
 
     heur = HeuristicPolicy(max_normal_force=BENCHMARK_ACTUATOR["max_normal_force"])
-    ref = residual_action(heur, obs, raw, 0.5)
-    np.testing.assert_array_equal(pol.predict(obs), ref)
+    mon = monitor_for({}, pol.env_config)
+    for o in obs:
+        raw, _ = model.predict(mon.augment(o[None])[0], deterministic=True)
+        np.testing.assert_array_equal(pol.predict(o), residual_action(heur, o, raw, 0.5))
+    with pytest.raises(ValueError, match="one car at a time"):
+        pol.predict(obs[:3])
     again = SB3Policy.load(trained_run / "model")
-    raw0, _ = model.predict(obs[0], deterministic=True)
-    ref0 = residual_action(heur, obs[0], raw0, 0.5)
-    np.testing.assert_array_equal(again.predict(obs[0]), ref0)
-    np.testing.assert_array_equal(again.predict(obs[:3]), pol.predict(obs[:3]))
+    pol.reset()  # the monitor restarts from rest
+    for o in obs[:3]:
+        np.testing.assert_array_equal(again.predict(o), pol.predict(o))
     # the model's environment configuration (duration_s 1 s here) is rebuilt for evaluation
     res = run_episode(pol, SHORT, pol.env_config)
     assert res.metrics["steps"] == 100

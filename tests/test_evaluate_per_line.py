@@ -200,3 +200,19 @@ def test_train_py_can_skip_the_line_sweep() -> None:
 
     assert parse_args([]).no_per_line is False
     assert parse_args(["--no-per-line"]).no_per_line is True
+
+
+def test_policies_of_one_name_get_their_specs_in_the_label() -> None:
+    from agents.evaluate import unique_labels
+
+    named = [
+        ("a/best/best_model.zip", "agent (best_model)"),
+        ("b/best/best_model.zip", "agent (best_model)"),
+        ("heuristic", "heuristic"),
+    ]
+    assert unique_labels(named) == [
+        "agent (best_model) (a/best/best_model.zip)",
+        "agent (best_model) (b/best/best_model.zip)",
+        "heuristic",
+    ]
+    assert unique_labels([("heuristic", "heuristic"), ("heuristic", "heuristic")]) is None

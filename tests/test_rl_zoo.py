@@ -52,12 +52,17 @@ def check_run(run: Path, steps: int) -> None:
         assert ep.metrics["steps"] > 0
 
 
-def test_shipped_file_is_the_default_agent() -> None:
+def test_shipped_file_is_the_default_agents_first_phase() -> None:
+    # The default's PPO, residual and environment, for the timesteps before its hunting
+    # constraint starts; RL Zoo's wrappers and callbacks carry neither the stability monitor
+    # nor the constraint (docs/agents.md, "Stability monitor and hunting constraint").
     hp = yaml.safe_load(ZOO_CONFIG.read_text())["FCIRW-Service-v0"]
     ppo = json.loads((ROOT / "agents" / "configs" / "ppo.json").read_text())
     for k in ("n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
-              "gae_lambda", "clip_range", "ent_coef", "max_grad_norm", "n_timesteps"):  # fmt: skip
+              "gae_lambda", "clip_range", "ent_coef", "max_grad_norm"):  # fmt: skip
         assert hp[k] == ppo[k], k
+    assert hp["n_timesteps"] == ppo["hunting_constraint"]["start_timesteps"]
+    assert "stability_monitor" not in hp and "hunting_constraint" not in hp
     assert hp["env_wrapper"][0] == {"agents.wrappers.ResidualAction": ppo["residual"]}
     assert hp["env_wrapper"][1] == "agents.wrappers.FairTermination"
     # the file repeats FCIRW-Service-v0's settings for the held-out callback: the same ones

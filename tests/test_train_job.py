@@ -23,6 +23,11 @@ def test_presets_fill_unset_options_and_explicit_options_win():
     assert cli.build_config(b).timesteps == 10 * cli.build_config(a).timesteps
     c = cli.parse_args(["--preset", "long", "--timesteps", "1000", "--eval-episodes", "3"])
     assert cli.build_config(c).timesteps == 1000 and c.eval_episodes == 3
+    # the hunting constraint keeps its share of the training: the default's second half
+    start = {k: cli.build_config(x).hunting_constraint["start_timesteps"] for k, x in
+             (("a", a), ("b", b), ("c", c))}  # fmt: skip
+    assert start == {"a": 4_000_000, "b": 40_000_000, "c": 500}
+    assert cli.build_config(a).timesteps == 2 * start["a"]
     with pytest.raises(SystemExit):
         cli.parse_args(["--preset", "huge"])
 
@@ -98,3 +103,18 @@ def test_report_says_by_how_much_the_hunting_target_is_missed_and_why():
     lim = cli.limits_analysis(sweep, sums, names)
     assert "oscillates" not in "\n".join(cli._hunting_limit_lines(v, lim))
     assert cli._hunting_limit_lines({**v, "hunting_not_higher": True}, lim) == []
+
+
+def test_shipped_no_stability_config_is_the_default_first_phase() -> None:
+    # agents/configs/ppo_no_stability.toml: the default without the monitor and the
+    # constraint, for the constraint's start (docs/agents.md: run I)
+    from agents.training import CONFIG_DIR
+
+    path = CONFIG_DIR / "ppo_no_stability.toml"
+    plain = cli.build_config(cli.parse_args(["--config", str(path)])).to_dict()
+    default = cli.build_config(cli.parse_args([])).to_dict()
+    assert plain["stability_monitor"] is None and plain["hunting_constraint"] is None
+    assert plain["timesteps"] == default["hunting_constraint"]["start_timesteps"]
+    for k in ("stability_monitor", "hunting_constraint", "timesteps"):
+        plain.pop(k), default.pop(k)
+    assert plain == default

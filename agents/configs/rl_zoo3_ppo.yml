@@ -1,6 +1,9 @@
-# RL Zoo 3 hyperparameters of the project's default agent (the same as agents/configs/ppo.json:
+# RL Zoo 3 hyperparameters of the project's default agent's first phase (agents/configs/ppo.json:
 # PPO, a residual on the heuristic controller with scale 0.5, fair termination, reward
-# normalisation). Shipped with the package; its path: `python -m agents.rl_zoo`.
+# normalisation, for the 4 M timesteps before its hunting constraint starts). RL Zoo's wrappers
+# and callbacks carry neither the stability monitor in the observation nor the hunting
+# constraint: train.py trains the whole default. Shipped with the package; its path:
+# `python -m agents.rl_zoo`.
 #
 #   python -m rl_zoo3.train --algo ppo --env FCIRW-Service-v0 --gym-packages fcirw_gym \
 #       --conf-file "$(python -m agents.rl_zoo)"
