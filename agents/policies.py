@@ -432,9 +432,19 @@ def monitor_for(
     if spec is None:
         return None
     _, _, elements = env_action_info(env_config)
-    m = _ObsMap.from_elements(elements)
     period = float(env_config.get("control_period", 0.01))
-    return monitor_from_spec(spec, num_envs, period, m.y, m.y_scale)
+    return monitor_for_layout(spec, num_envs, period, elements)
+
+
+def monitor_for_layout(
+    spec: Mapping[str, Any] | None, num_envs: int, control_period: float, elements: Sequence[Any]
+) -> StabilityMonitor | None:
+    """:func:`monitor_for` for an environment already built: its control period [s] and
+    observation elements (where the displacements are read)."""
+    if spec is None:
+        return None
+    m = _ObsMap.from_elements(elements)
+    return monitor_from_spec(spec, num_envs, control_period, m.y, m.y_scale)
 
 
 def supervisor_for_layout(

@@ -162,7 +162,7 @@ class LateralMotionFilter:
 CONSTRAINT_AMPLITUDE_M = 0.003
 #: Default step of the Lagrange multiplier per unit of excess unsafe-step rate [reward per
 #: step]: at a 0.3 rate against a 0.12 budget the price rises by 1.8 per rollout, reaching
-#: the ceiling within a few dozen rollouts.
+#: the ceiling in about six.
 CONSTRAINT_MULTIPLIER_LR = 10.0
 #: Default ceiling of the multiplier [reward per unsafe step], about 5 typical steps' cost: a
 #: ceiling of 50 gave the same cost and more hunting (docs/agents.md, "Stability monitor and

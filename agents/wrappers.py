@@ -38,7 +38,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-from agents.policies import Policy, make_base_policy, residual_action, supervisor_for_layout
+from agents.policies import (
+    Policy,
+    make_base_policy,
+    monitor_for_layout,
+    residual_action,
+    supervisor_for_layout,
+)
 from agents.stability import (
     MOTION_BAND_HZ,
     MOTION_LIMIT_M,
@@ -55,6 +61,7 @@ __all__ = [
     "LateralMotionPenalty",
     "ResidualAction",
     "ResidualActionVector",
+    "StabilityMonitorObservation",
     "StabilitySupervision",
     "StabilitySupervisionVector",
     "episode_steps",
@@ -238,6 +245,36 @@ def _supervisor_for_env(
     )  # fmt: skip
     assert sup is not None
     return sup
+
+
+class StabilityMonitorObservation(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """The env's observation with the stability monitor's four envelopes appended
+    (``ws1..4_motion_envelope``: :class:`agents.stability.StabilityMonitor`, fed every
+    observation of an episode in order, from rest at its reset): what a model trained with
+    ``TrainConfig.stability_monitor`` sees, for other RL code. The wrappers of this module
+    read the environment's elements where they are, so they may sit outside it.
+
+    Args: the env (an FCIRW env), then the monitor's settings (``scale_m`` [m], ``band_hz``,
+    ``window_s``; all optional).
+    """
+
+    def __init__(self, env: gym.Env, **settings: Any) -> None:
+        super().__init__(env)
+        u = env.unwrapped
+        mon = monitor_for_layout(settings, 1, float(u.control_period),
+                                 tuple(u.observation_elements))  # fmt: skip
+        assert mon is not None
+        self.monitor = mon
+        self.observation_space = mon.observation_space(env.observation_space)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.monitor.clear()
+        return self.monitor.augment(np.asarray(obs)[None])[0], info
+
+    def step(self, action: np.ndarray) -> Any:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self.monitor.augment(np.asarray(obs)[None])[0], reward, terminated, truncated, info
 
 
 class StabilitySupervision(gym.ActionWrapper[np.ndarray, np.ndarray, np.ndarray]):

@@ -378,3 +378,39 @@ def test_training_saves_the_monitor_and_loading_restores_it(tmp_path: Any) -> No
     m = run_episode(make_policy(str(tmp_path / "run" / "model.zip")), sc,
                     {**agent.env_config, "duration_s": 0.5}, seed=seed).metrics  # fmt: skip
     assert math.isfinite(m["cost"])
+
+
+def test_gym_wrapper_gives_the_observation_the_model_sees() -> None:
+    # agents.wrappers.StabilityMonitorObservation (for other RL code) = SB3Policy's view, step
+    # by step over two episodes; the wrapped env passes Gymnasium's env checker.
+    from gymnasium.utils.env_checker import check_env
+
+    from agents.policies import SB3Policy, monitor_for
+    from agents.wrappers import StabilityMonitorObservation
+    from fcirw_gym.env import FCIRWEnv
+
+    env_cfg = {"actuator_params": {"max_normal_force": 80_000.0}}
+    kw = {**KW, **env_cfg, "duration_s": 1.0}
+    check_env(StabilityMonitorObservation(FCIRWEnv(**kw)), skip_render_check=True)
+    wrapped = StabilityMonitorObservation(FCIRWEnv(**kw), window_s=0.5)
+    assert wrapped.monitor.settings()["window_s"] == 0.5
+    full = np.ones(4, dtype=np.float32)
+    model = _RecordingModel(full)
+    agent = SB3Policy(model, env_config=env_cfg, monitor=monitor_for({"window_s": 0.5}, env_cfg))
+    env = FCIRWEnv(**kw)
+    for _episode in range(2):
+        obs_w, _ = wrapped.reset(seed=6)
+        obs, _ = env.reset(seed=6)
+        agent.reset()
+        done = False
+        while not done:
+            agent.predict(obs)
+            np.testing.assert_allclose(obs_w, model.seen[-1], rtol=1e-5, atol=1e-6)
+            assert wrapped.observation_space.contains(obs_w)
+            obs_w, _, term_w, trunc_w, _ = wrapped.step(full)
+            obs, _, term, trunc, _ = env.step(full)
+            assert (term_w, trunc_w) == (term, trunc)
+            done = term or trunc
+    assert np.max(obs_w[-4:]) > 0.01
+    with pytest.raises(ValueError, match="unknown key"):
+        StabilityMonitorObservation(FCIRWEnv(**kw), gain=2.0)
