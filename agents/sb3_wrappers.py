@@ -52,6 +52,7 @@ __all__ = [
     "VecStabilityMonitor",
     "VecStabilitySupervisor",
     "checkpoint_files",
+    "hunting_constraint_of",
     "parse_checkpoint",
 ]
 
@@ -219,7 +220,8 @@ class VecHuntingConstraint(_PicklableVecEnvWrapper):
         return obs, rew, done, infos
 
 
-def _constraint_of(venv: Any) -> HuntingConstraint:
+def hunting_constraint_of(venv: Any) -> HuntingConstraint:
+    """The constraint of the ``VecHuntingConstraint`` in venv's wrapper chain."""
     from stable_baselines3.common.vec_env import unwrap_vec_wrapper
 
     w = unwrap_vec_wrapper(venv, VecHuntingConstraint)
@@ -243,7 +245,7 @@ class LagrangeMultiplierCallback(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        con = _constraint_of(self.training_env)
+        con = hunting_constraint_of(self.training_env)
         rate = con.take_rate()
         if self.num_timesteps >= con.start_timesteps:
             lam = con.update_multiplier(rate)
@@ -281,7 +283,7 @@ class FeasibleBestCallback(BaseCallback):
         parent = self.parent
         if parent is None or not hasattr(parent, "last_mean_reward"):
             raise ValueError("FeasibleBestCallback must be an EvalCallback's callback_after_eval")
-        rate = _constraint_of(parent.eval_env).take_rate()
+        rate = hunting_constraint_of(parent.eval_env).take_rate()
         reward = float(parent.last_mean_reward)
         excess = max(rate - self.budget, 0.0)
         key = (excess, -reward)
@@ -317,16 +319,15 @@ class VecStabilityMonitor(_PicklableVecEnvWrapper):
         obs, rew, done, infos = self.venv.step_wait()
         obs = np.asarray(obs, dtype=np.float32)
         ended = np.nonzero(done)[0]
+        # an ended episode's last observation is fed to its monitor, then the new one's first
+        last = [i for i in ended if infos[i].get("terminal_observation") is not None]
         fed = obs.copy()
-        for i in ended:  # the ended episode's last observation, then the new one's first
-            term = infos[i].get("terminal_observation")
-            if term is not None:
-                fed[i] = np.asarray(term, dtype=np.float32)
+        for i in last:
+            fed[i] = np.asarray(infos[i]["terminal_observation"], dtype=np.float32)
         out = self.monitor.augment(fed)
+        for i in last:
+            infos[i]["terminal_observation"] = out[i].copy()
         if len(ended):
-            for i in ended:
-                if infos[i].get("terminal_observation") is not None:
-                    infos[i]["terminal_observation"] = out[i].copy()
             self.monitor.clear(ended)
             out[ended] = self.monitor.augment(obs[ended], rows=ended)
         return out, rew, done, infos

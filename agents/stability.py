@@ -237,11 +237,11 @@ class StabilityMonitor:
     def augment(self, observation: np.ndarray, rows: Any = None) -> np.ndarray:
         """Feed observations (num_envs, n_obs) (or, with ``rows``, those envs' rows only) to
         the monitor; returns them with the four scaled envelopes appended, float32."""
+        idx = None if rows is None else np.asarray(rows, dtype=np.intp).reshape(-1)
         obs = np.asarray(observation, dtype=np.float32)
-        n = self.num_envs if rows is None else len(np.asarray(rows).reshape(-1))
-        obs = obs.reshape(n, -1)
-        amp = self.filter.update(obs[:, self.y_index].astype(np.float64) * self.y_scale, rows)
-        amp = amp if rows is None else amp[np.asarray(rows, dtype=np.intp).reshape(-1)]
+        obs = obs.reshape(self.num_envs if idx is None else len(idx), -1)
+        amp = self.filter.update(obs[:, self.y_index].astype(np.float64) * self.y_scale, idx)
+        amp = amp if idx is None else amp[idx]
         env = np.clip(amp / self.filter.limit_m, 0.0, MONITOR_BOUND).astype(np.float32)
         return np.concatenate([obs, env], axis=1)
 
@@ -265,15 +265,8 @@ def monitor_from_spec(
     (every key optional; {}: the defaults; None: no monitor). Unknown keys raise ValueError."""
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"stability_monitor = {spec!r} must be a table or None")
-    allowed = ("scale_m", "band_hz", "window_s")
-    bad = sorted(set(spec) - set(allowed))
-    if bad:
-        raise ValueError(
-            f"stability_monitor = {dict(spec)!r}: unknown key(s) {bad}; allowed {list(allowed)}"
-        )
-    return StabilityMonitor(num_envs, control_period, y_index, y_scale, **spec)
+    table = _checked_table("stability_monitor", spec, ("scale_m", "band_hz", "window_s"))
+    return StabilityMonitor(num_envs, control_period, y_index, y_scale, **table)
 
 
 class HuntingConstraint:
@@ -401,18 +394,31 @@ def constraint_from_spec(
     constructor keywords optional; None: no constraint). Unknown keys raise ValueError."""
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"hunting_constraint = {spec!r} must be a table (budget, ...) or None")
     allowed = ("budget", "multiplier_lr", "initial_multiplier", "max_multiplier",
                "amplitude_m", "band_hz", "window_s", "start_timesteps")  # fmt: skip
+    table = _checked_table("hunting_constraint", spec, allowed, required=("budget",))
+    return HuntingConstraint(num_envs, control_period, **table)
+
+
+def _checked_table(
+    name: str, spec: Any, allowed: Sequence[str], required: Sequence[str] = ()
+) -> dict[str, Any]:
+    """spec as a dict, after checking it is a table of allowed keys with the required ones;
+    ValueError naming the setting, the keys at fault and the allowed ones otherwise."""
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"{name} = {spec!r} must be a table or None")
     bad = sorted(set(spec) - set(allowed))
-    if bad or "budget" not in spec:
+    missing = [k for k in required if k not in spec]
+    if bad or missing:
         raise ValueError(
-            f"hunting_constraint = {dict(spec)!r}: needs 'budget'"
-            + (f"; unknown key(s) {bad}" if bad else "")
+            f"{name} = {dict(spec)!r}: "
+            + "; ".join(
+                ([f"needs {', '.join(repr(k) for k in missing)}"] if missing else [])
+                + ([f"unknown key(s) {bad}"] if bad else [])
+            )
             + f"; allowed {list(allowed)}"
         )
-    return HuntingConstraint(num_envs, control_period, **spec)
+    return dict(spec)
 
 
 def _finite(name: str, v: Any) -> float:
@@ -579,17 +585,11 @@ def supervisor_from_spec(
     supervisor). Unknown keys raise ValueError naming them."""
     if spec is None:
         return None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"stability_supervisor = {spec!r} must be a table or None")
     allowed = ("fallback_force", "onset_m", "full_m", "band_hz", "window_s")
-    bad = sorted(set(spec) - set(allowed))
-    if bad:
-        raise ValueError(
-            f"stability_supervisor = {dict(spec)!r}: unknown key(s) {bad}; allowed {list(allowed)}"
-        )
+    table = _checked_table("stability_supervisor", spec, allowed)
     return StabilitySupervisor(
         num_envs, control_period, max_normal_force, n_actions, y_index=y_index, y_scale=y_scale,
-        **spec,
+        **table,
     )  # fmt: skip
 
 

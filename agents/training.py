@@ -589,16 +589,6 @@ def _resolve_hyperparams(cfg: TrainConfig) -> dict[str, Any]:
     return hp
 
 
-def _constraint_of_venv(venv: Any) -> Any:
-    from stable_baselines3.common.vec_env import unwrap_vec_wrapper
-
-    from agents.sb3_wrappers import VecHuntingConstraint
-
-    w = unwrap_vec_wrapper(venv, VecHuntingConstraint)
-    assert w is not None
-    return w.constraint
-
-
 def _read_constraint_log(path: Path) -> dict[str, Any]:
     try:
         d = json.loads(path.read_text())
@@ -607,9 +597,9 @@ def _read_constraint_log(path: Path) -> dict[str, Any]:
     return d if isinstance(d, dict) else {}
 
 
-def _last_multiplier(path: Path) -> float | None:
-    """The multiplier after the last rollout logged in a run's constraint.json (None: none)."""
-    rows = _read_constraint_log(path).get("rollouts") or []
+def _last_multiplier(log: Mapping[str, Any]) -> float | None:
+    """The multiplier after the last rollout of a run's constraint log (None: none)."""
+    rows = log.get("rollouts") or []
     try:
         lam = float(rows[-1]["multiplier"])
     except (IndexError, KeyError, TypeError, ValueError):
@@ -703,16 +693,21 @@ def train(
         ]
         constrained = cfg.hunting_constraint is not None
         lagrange = feasible = None
+        # a resumed run continues the log and the multiplier where it left them
+        prev = _read_constraint_log(out / "constraint.json") if resume is not None else {}
         if constrained:
-            from agents.sb3_wrappers import FeasibleBestCallback, LagrangeMultiplierCallback
+            from agents.sb3_wrappers import (
+                FeasibleBestCallback,
+                LagrangeMultiplierCallback,
+                hunting_constraint_of,
+            )
 
             lagrange = LagrangeMultiplierCallback()
             callbacks.append(lagrange)
-            con = _constraint_of_venv(venv)
-            if resume is not None:  # continue the multiplier where the run left it
-                last = _last_multiplier(out / "constraint.json")
-                if last is not None:
-                    con.multiplier = min(last, con.max_multiplier)
+            con = hunting_constraint_of(venv)
+            last = _last_multiplier(prev)
+            if last is not None:
+                con.multiplier = min(last, con.max_multiplier)
             feasible = FeasibleBestCallback(out / "best", con.budget)
         if eval_env is not None:
             callbacks.append(
@@ -740,9 +735,8 @@ def train(
         done = int(model.num_timesteps) - steps0
         constraint_log = None
         if lagrange is not None:
-            prev = _read_constraint_log(out / "constraint.json") if resume is not None else {}
             constraint_log = {
-                "settings": _constraint_of_venv(venv).settings(),
+                "settings": hunting_constraint_of(venv).settings(),
                 "rollouts": prev.get("rollouts", []) + lagrange.history,
                 "validations": prev.get("validations", [])
                 + (feasible.history if feasible is not None else []),
